@@ -1,0 +1,41 @@
+# Default parameters of the `sim` node (ROS 2 params-file format):
+#   ros2 run ftrm_ros sim --ros-args --params-file config/ftrm.yaml
+# Values are the paper's (Liu et al. 2015, Section 3) in SI units. See README.md for each one's
+# unit, range, and whether it applies live or at the next `reset`.
+ftrm_sim:
+  ros__parameters:
+    beam:
+      length: 0.575          # L [m]
+      width: 0.028           # b [m]
+      thickness: 0.001       # h [m]
+      youngs_modulus: 197.0e9  # E [Pa]
+      density: 7850.0        # rho [kg/m^3]
+      tip_mass: 0.0          # M_t [kg], end-effector (the paper leaves it out)
+      damping_ratio: 0.0     # zeta, modal, all modes (the paper has none)
+    model:
+      num_modes: 5
+      forcing: corrected     # corrected | paper (Eq. 16 as printed)
+    disturbance:
+      amplitude: 0.001       # gamma [m]
+      frequency: 15.0        # epsilon [rad/s]
+      phase: 0.0             # [rad]
+    stage:
+      mass: 1.0              # m_s, slider mass [kg] (for the drive force)
+    motion:
+      profile: constant_acceleration  # constant_acceleration | constant_velocity | hold | setpoint
+      acceleration: 0.1      # a [m/s^2]
+      velocity: 0.01         # v [m/s]
+    initial:
+      tip_deflection: -0.001 # w(L,0) [m], distributed in the first-mode shape
+      tip_velocity: 0.001    # dw/dt(L,0) [m/s], likewise
+    stability:
+      criterion: amplitude   # amplitude | paper_eq30
+      tolerance: 0.001       # W*, allowable stationary tip amplitude [m]
+    sim:
+      dt: 0.001              # physics step [s]
+      publish_rate: 1000.0   # [Hz]
+      realtime_factor: 1.0   # 1 = wall clock, 0 = as fast as possible
+      duration: 0.0          # [s] of simulated time, 0 = until stopped
+      publish_clock: false
+    record:
+      path: ""               # MCAP file or folder; empty = off

@@ -1,0 +1,34 @@
+"""ament_python package definition for ftrm_ros (colcon build and pip install alike)."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "ftrm_ros"
+EXECUTABLES = {
+    "sim": "ftrm_ros.node:main",
+    "replay": "ftrm_ros.replay:main",
+    "report": "ftrm_ros.report:main",
+    "figures": "ftrm_ros.figures:main",
+    "sweep": "ftrm_ros.sweep:main",
+}
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*", "bench"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="ftrm_ros developers",
+    maintainer_email="ftrm_ros@example.org",
+    description="Real-time simulator of a flexible translating robot manipulator (FTRM).",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [f"{name} = {target}" for name, target in EXECUTABLES.items()],
+    },
+)

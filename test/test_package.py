@@ -1,0 +1,28 @@
+"""The package is installed the way ROS tools find it (ament index, share/, lib/)."""
+import os
+from pathlib import Path
+
+import yaml
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
+
+
+def test_ament_index_finds_package():
+    share = Path(get_package_share_directory("ftrm_ros"))
+    assert (share / "package.xml").is_file()
+    assert (share / "config" / "ftrm.yaml").is_file()
+
+
+def test_default_params_file_is_ros2_params_format():
+    share = Path(get_package_share_directory("ftrm_ros"))
+    data = yaml.safe_load((share / "config" / "ftrm.yaml").read_text())
+    params = data["ftrm_sim"]["ros__parameters"]
+    assert params["beam"]["length"] == 0.575
+    assert params["disturbance"]["frequency"] == 15.0
+
+
+def test_executables_are_where_ros2_run_looks():
+    lib = Path(get_package_prefix("ftrm_ros")) / "lib" / "ftrm_ros"
+    for name in ["sim"]:
+        exe = lib / name
+        assert exe.is_file(), exe
+        assert os.access(exe, os.X_OK), exe
