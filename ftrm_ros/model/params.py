@@ -1,0 +1,136 @@
+"""Validated physical parameters of the FTRM (PHYSICS.md "The system"). SI units throughout."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ParameterError, check_choice, check_int, check_real
+
+#: The modal forcing conventions (PHYSICS.md "What is wrong in the paper", item 1).
+FORCING_CONVENTIONS = ("corrected", "paper")
+#: Largest number of modes the core computes (the stable shapes hold well past this).
+MAX_MODES = 40
+
+
+@dataclass(frozen=True)
+class BeamParams:
+    """A uniform Euler–Bernoulli cantilever with an optional end-effector at x = L.
+
+    Defaults are the paper's (Section 3): L = 575 mm, b = 28 mm, h = 1 mm, E = 197 GPa,
+    ρ = 7850 kg/m³. The tip mass M_t and its rotary inertia J_t (about the neutral axis, at x = L)
+    are absent from the paper's equations; PHYSICS.md gives the frequency equation with them.
+    """
+
+    length: float = 0.575
+    width: float = 0.028
+    thickness: float = 0.001
+    youngs_modulus: float = 197e9
+    density: float = 7850.0
+    tip_mass: float = 0.0
+    tip_rotary_inertia: float = 0.0
+
+    def __post_init__(self):
+        set_ = object.__setattr__
+        set_(self, "length", check_real("beam.length", self.length, low=1e-3, high=100.0, unit="m"))
+        set_(self, "width", check_real("beam.width", self.width, low=1e-5, high=10.0, unit="m"))
+        set_(self, "thickness", check_real("beam.thickness", self.thickness, low=1e-6, high=1.0, unit="m"))
+        set_(self, "youngs_modulus", check_real("beam.youngs_modulus", self.youngs_modulus,
+                                                low=1e3, high=1e13, unit="Pa"))
+        set_(self, "density", check_real("beam.density", self.density, low=1.0, high=1e5, unit="kg/m^3"))
+        set_(self, "tip_mass", check_real("beam.tip_mass", self.tip_mass, low=0.0, high=1e4, unit="kg"))
+        set_(self, "tip_rotary_inertia", check_real("beam.tip_rotary_inertia", self.tip_rotary_inertia,
+                                                    low=0.0, high=1e3, unit="kg m^2"))
+
+    @property
+    def area(self) -> float:
+        """Cross-section A = b h [m²]."""
+        return self.width * self.thickness
+
+    @property
+    def second_moment(self) -> float:
+        """Second moment of area I = b h³ / 12 [m⁴]."""
+        return self.width * self.thickness**3 / 12.0
+
+    @property
+    def mass_per_length(self) -> float:
+        """ρA [kg/m]."""
+        return self.density * self.area
+
+    @property
+    def flexural_rigidity(self) -> float:
+        """EI [N m²]."""
+        return self.youngs_modulus * self.second_moment
+
+    @property
+    def beam_mass(self) -> float:
+        """ρAL [kg]."""
+        return self.mass_per_length * self.length
+
+    @property
+    def mass_ratio(self) -> float:
+        """μ = M_t / (ρAL), the tip-mass ratio of the frequency equation."""
+        return self.tip_mass / self.beam_mass
+
+    @property
+    def inertia_ratio(self) -> float:
+        """j = J_t / (ρAL³), the tip rotary-inertia ratio of the frequency equation."""
+        return self.tip_rotary_inertia / (self.beam_mass * self.length**2)
+
+
+@dataclass(frozen=True)
+class Damping:
+    """Modal damping: ζ_n = ratio_n + α/(2ω_n) + β ω_n/2.
+
+    ``ratio`` is one value for all modes or one per mode; ``rayleigh_mass`` α [1/s] and
+    ``rayleigh_stiffness`` β [s] are the Rayleigh coefficients of C = αM + βK. The paper has
+    no damping at all (all zero, the default). ζ_n ≥ 1 (over-damped modes) is allowed.
+    """
+
+    ratio: float | tuple[float, ...] = 0.0
+    rayleigh_mass: float = 0.0
+    rayleigh_stiffness: float = 0.0
+
+    def __post_init__(self):
+        if np.ndim(self.ratio) == 0:
+            ratio = check_real("beam.damping_ratio", self.ratio, low=0.0, high=10.0)
+        else:
+            ratio = tuple(check_real(f"beam.damping_ratio[{i}]", r, low=0.0, high=10.0)
+                          for i, r in enumerate(self.ratio))
+            if not ratio:
+                raise ParameterError("beam.damping_ratio", self.ratio, "must be one value or one per mode")
+        object.__setattr__(self, "ratio", ratio)
+        object.__setattr__(self, "rayleigh_mass", check_real(
+            "damping.rayleigh_mass", self.rayleigh_mass, low=0.0, high=1e4, unit="1/s"))
+        object.__setattr__(self, "rayleigh_stiffness", check_real(
+            "damping.rayleigh_stiffness", self.rayleigh_stiffness, low=0.0, high=1.0, unit="s"))
+
+    def ratios(self, omega: np.ndarray) -> np.ndarray:
+        """ζ_n for natural frequencies ``omega`` [rad/s]."""
+        omega = np.asarray(omega, dtype=float)
+        if np.ndim(self.ratio) == 0:
+            base = np.full(omega.shape, float(self.ratio))
+        else:
+            if len(self.ratio) != omega.size:
+                raise ParameterError("beam.damping_ratio", self.ratio,
+                                     f"must have one value per mode ({omega.size})")
+            base = np.asarray(self.ratio, dtype=float)
+        return base + self.rayleigh_mass / (2.0 * omega) + self.rayleigh_stiffness * omega / 2.0
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Which model: how many modes, which forcing convention, what damping."""
+
+    num_modes: int = 5
+    forcing: str = "corrected"
+    damping: Damping = field(default_factory=Damping)
+
+    def __post_init__(self):
+        object.__setattr__(self, "num_modes", check_int("model.num_modes", self.num_modes, low=1, high=MAX_MODES))
+        check_choice("model.forcing", self.forcing, FORCING_CONVENTIONS)
+        if not isinstance(self.damping, Damping):
+            raise ParameterError("model.damping", self.damping, "must be a Damping")
+        if np.ndim(self.damping.ratio) == 1 and len(self.damping.ratio) != self.num_modes:
+            raise ParameterError("beam.damping_ratio", self.damping.ratio,
+                                 f"must have one value per mode ({self.num_modes})")

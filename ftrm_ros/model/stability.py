@@ -1,0 +1,106 @@
+"""Per-mode stability margins of the disturbance (PHYSICS.md "What is wrong in the paper", item 4).
+
+Two criteria, both per mode n and per disturbance harmonic (γ, ε):
+
+``amplitude`` (default, physically sound): the stationary disturbance-induced tip amplitude
+    W_n = |p_n| γ ε² / √((ω_n² − ε²)² + (2ζ_n ω_n ε)²)
+exceeds an allowable amplitude W* inside a resonance band around ω_n of half-width
+    σ*_n = √((|p_n| ω_n γ / (2W*))² − (ζ_n ω_n)²)     (0 where the root is imaginary: no band),
+and the margin is |ε − ω_n| − σ*_n [rad/s]: positive outside the band, negative inside.
+
+``paper_eq30`` (the paper's Eq. 30 as printed, in SI with ω_n the natural frequency):
+    σ_n = ±¼ (m_n/ρA) |ω_n| γ,  m_n/ρA = ∫φ_n^paper dx = 2/β_n [m],
+so the "boundary" is ¼ (2/β_n) ω_n γ and the margin |ε − ω_n| minus it. It is not in rad/s and is
+no stability boundary (the system is linear and directly forced); it is kept to reproduce Fig. 5.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .closed_form import stationary_amplitude
+from .errors import check_choice, check_real
+from .modes import ModalModel
+
+CRITERIA = ("amplitude", "paper_eq30")
+#: |w(L)| above this fraction of L is past what linear beam theory can be trusted for.
+LARGE_DEFLECTION_FRACTION = 0.03
+#: A mode is reported WARN when its predicted amplitude exceeds this fraction of W*.
+WARN_FRACTION = 0.5
+
+
+@dataclass(frozen=True)
+class ModeMargins:
+    """Per-mode figures for the worst harmonic of each mode (arrays of length num_modes)."""
+
+    criterion: str
+    omega: np.ndarray          # ω_n [rad/s]
+    detuning: np.ndarray       # σ_n = ε − ω_n of the worst harmonic [rad/s]
+    half_width: np.ndarray     # σ*_n (amplitude) or the Eq. 30 value (paper_eq30)
+    margin: np.ndarray         # |σ_n| − half_width [rad/s]; < 0 inside the band
+    amplification: np.ndarray  # ε²/√((ω² − ε²)² + (2ζωε)²), the base-to-tip amplification / |p|
+    predicted_amplitude: np.ndarray  # W_n [m]
+    worst_harmonic: np.ndarray  # index of the harmonic that gives each mode's margin
+
+    def status(self, tolerance: float) -> list[str]:
+        """OK, WARN (W_n > half the allowable amplitude) or ERROR (inside the band) per mode."""
+        out = []
+        for margin, amp in zip(self.margin, self.predicted_amplitude):
+            if margin < 0:
+                out.append("ERROR")
+            elif amp > WARN_FRACTION * tolerance:
+                out.append("WARN")
+            else:
+                out.append("OK")
+        return out
+
+
+def band_half_width(model: ModalModel, amplitude: float, tolerance: float) -> np.ndarray:
+    """σ*_n of the ``amplitude`` criterion for one disturbance amplitude γ [rad/s]."""
+    p = np.abs(model.tip_participation)
+    raw = (p * model.omega * amplitude / (2.0 * tolerance)) ** 2 - (model.zeta * model.omega) ** 2
+    return np.sqrt(np.maximum(raw, 0.0))
+
+
+def paper_eq30_half_width(model: ModalModel, amplitude: float) -> np.ndarray:
+    """¼ (m_n/ρA) |ω_n| γ with m_n/ρA = 2/β_n (Eq. 30 as printed, SI)."""
+    beta = model.wavenumber_L / model.beam.length
+    return 0.25 * (2.0 / beta) * np.abs(model.omega) * amplitude
+
+
+def margins(model: ModalModel, harmonics, criterion: str = "amplitude", tolerance: float = 1e-3) -> ModeMargins:
+    """Margins of every mode against every harmonic; each mode keeps its worst (smallest) margin.
+
+    ``harmonics`` is a sequence of (γ, ε, φ). With no active harmonic (γ = 0 or ε = 0 everywhere)
+    the margin is |ε − ω_n| with zero half-width and zero predicted amplitude.
+    """
+    check_choice("stability.criterion", criterion, CRITERIA)
+    tolerance = check_real("stability.tolerance", tolerance, low=1e-9, high=10.0, low_inclusive=True, unit="m")
+    harmonics = list(harmonics) or [(0.0, 0.0, 0.0)]
+    p = model.tip_participation
+    rows = []
+    for amplitude, frequency, _phase in harmonics:
+        detuning = frequency - model.omega
+        if criterion == "amplitude":
+            half = band_half_width(model, amplitude, tolerance) if amplitude > 0 and frequency > 0 \
+                else np.zeros_like(model.omega)
+        else:
+            half = paper_eq30_half_width(model, amplitude)
+        amplification = stationary_amplitude(model.omega, model.zeta, 1.0, 1.0, frequency)
+        predicted = stationary_amplitude(model.omega, model.zeta, p, amplitude, frequency)
+        rows.append((detuning, half, np.abs(detuning) - half, amplification, predicted))
+    stacked = [np.array([r[k] for r in rows]) for k in range(5)]  # (J, n) each
+    worst = np.argmin(stacked[2], axis=0)
+    pick = lambda a: a[worst, np.arange(model.num_modes)]  # noqa: E731
+    # Infinite amplification (undamped, exactly at resonance) is reported as the largest float.
+    amplification = np.nan_to_num(pick(stacked[3]), posinf=np.finfo(float).max)
+    predicted = np.nan_to_num(pick(stacked[4]), posinf=np.finfo(float).max)
+    return ModeMargins(criterion=criterion, omega=model.omega.copy(), detuning=pick(stacked[0]),
+                       half_width=pick(stacked[1]), margin=pick(stacked[2]), amplification=amplification,
+                       predicted_amplitude=predicted, worst_harmonic=worst)
+
+
+def is_large_deflection(tip_deflection: float, length: float) -> bool:
+    """True when |w(L)| exceeds LARGE_DEFLECTION_FRACTION of L (PHYSICS.md item 6)."""
+    return abs(tip_deflection) > LARGE_DEFLECTION_FRACTION * length
