@@ -21,6 +21,7 @@ size e^{βL}/2 and has no digits left past n ≈ 10. Here cosh − σ sinh is wr
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.polynomial.legendre import leggauss
@@ -31,6 +32,12 @@ from .params import BeamParams, ModelParams
 
 #: Gauss–Legendre points for the modal integrals (exact far past mode 40).
 _QUAD_POINTS = 400
+
+
+@lru_cache(maxsize=1)
+def _gauss_legendre() -> tuple[np.ndarray, np.ndarray]:
+    """Nodes and weights on [−1, 1], computed once (leggauss solves an eigenproblem)."""
+    return leggauss(_QUAD_POINTS)
 
 
 def frequency_function(lam: np.ndarray | float, mass_ratio: float = 0.0, inertia_ratio: float = 0.0):
@@ -172,7 +179,7 @@ def build_modal_model(beam: BeamParams, model: ModelParams | None = None) -> Mod
     omega = (lam / length) ** 2 * np.sqrt(beam.flexural_rigidity / rho_a)
     coeff = _shape_coefficients(lam, length, beam.mass_ratio)
 
-    nodes, weights = leggauss(_QUAD_POINTS)
+    nodes, weights = _gauss_legendre()
     x = 0.5 * length * (nodes + 1.0)
     w = 0.5 * length * weights
     phi = _shape(coeff, length, x)

@@ -30,8 +30,29 @@ from .errors import ParameterError, check_real
 Harmonic = tuple[float, float, float]  # (amplitude γ [m], frequency ε [rad/s], phase φ [rad])
 
 
-def _mode_matrix(omega: float, zeta: float) -> np.ndarray:
-    return np.array([[0.0, 1.0], [-omega * omega, -2.0 * zeta * omega]])
+def _scaled_mode_matrix(omega: float, zeta: float) -> np.ndarray:
+    """A in the balanced coordinates y = (η, η̇/ω): ω [[0, 1], [−1, −2ζ]].
+
+    The raw matrix [[0, 1], [−ω², −2ζω]] is far from normal for large ω, and its exponential
+    loses ~ω dt digits; in balanced coordinates ``expm`` keeps the undamped map a rotation to
+    rounding, so |eig Φ| ≤ 1 holds for every ω dt. Φ = D e^{A_y dt} D⁻¹ with D = diag(1, ω).
+    """
+    return omega * np.array([[0.0, 1.0], [-1.0, -2.0 * zeta]])
+
+
+def _scaled_transition(omega: float, zeta: float, dt: float) -> np.ndarray | None:
+    """e^{A_y dt} in closed form for ζ < 1 (None otherwise).
+
+    e^{A t} = e^{−ζωt} [cos ω_d t · I + sin ω_d t / ω_d · (A + ζω I)], ω_d = ω√(1−ζ²). For ζ = 0 it
+    is a rotation whose determinant is 1 to rounding, so an undamped mode neither grows nor decays
+    over any number of steps, however large ω dt is (``expm`` drifts by ~1e−12 at ω dt ~ 500).
+    """
+    if zeta >= 1.0:
+        return None
+    wd = omega * np.sqrt(1.0 - zeta * zeta)
+    c, s = np.cos(wd * dt), np.sin(wd * dt)
+    shifted = _scaled_mode_matrix(omega, zeta) + zeta * omega * np.eye(2)
+    return np.exp(-zeta * omega * dt) * (c * np.eye(2) + (s / wd) * shifted)
 
 
 def hold_gains(omega: np.ndarray, zeta: np.ndarray, participation: np.ndarray, dt: float):
@@ -45,14 +66,16 @@ def hold_gains(omega: np.ndarray, zeta: np.ndarray, participation: np.ndarray, d
     g0 = np.empty((n, 2))
     g1 = np.empty((n, 2))
     for i in range(n):
+        scale = np.array([1.0, omega[i]])  # D
         aug = np.zeros((4, 4))
-        aug[:2, :2] = _mode_matrix(omega[i], zeta[i])
-        aug[1, 2] = -participation[i]
+        aug[:2, :2] = _scaled_mode_matrix(omega[i], zeta[i])
+        aug[1, 2] = -participation[i] / omega[i]
         aug[2, 3] = 1.0 / dt
         e = expm(aug * dt)
-        transition[i] = e[:2, :2]
-        g1[i] = e[:2, 3]
-        g0[i] = e[:2, 2] - e[:2, 3]
+        closed = _scaled_transition(omega[i], zeta[i], dt)
+        transition[i] = scale[:, None] * (e[:2, :2] if closed is None else closed) / scale[None, :]
+        g1[i] = scale * e[:2, 3]
+        g0[i] = scale * (e[:2, 2] - e[:2, 3])
     return transition, g0, g1
 
 
@@ -70,12 +93,13 @@ def harmonic_gains(omega: np.ndarray, zeta: np.ndarray, participation: np.ndarra
         if amplitude == 0.0 or frequency == 0.0:
             continue
         for i in range(n):
+            scale = np.array([1.0, omega[i]])
             aug = np.zeros((4, 4))
-            aug[:2, :2] = _mode_matrix(omega[i], zeta[i])
-            aug[1, 2] = participation[i] * amplitude * frequency**2
+            aug[:2, :2] = _scaled_mode_matrix(omega[i], zeta[i])
+            aug[1, 2] = participation[i] * amplitude * frequency**2 / omega[i]
             aug[2, 3] = frequency
             aug[3, 2] = -frequency
-            gains[i, j] = expm(aug * dt)[:2, 2:]
+            gains[i, j] = scale[:, None] * expm(aug * dt)[:2, 2:]
     return gains
 
 
