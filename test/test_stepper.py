@@ -180,3 +180,26 @@ def test_bad_model_and_step_values():
         ModalStepper(m.omega, m.zeta, m.tip_participation, 0.0)
     with pytest.raises(ParameterError, match="sim.dt.*disturbance"):
         ModalStepper(m.omega, m.zeta, m.tip_participation, 0.05, ((0.001, 100.0, 0.0),))
+
+
+def test_trapezoidal_move_on_grid_is_exact_against_ode():
+    """Acceleration jumps on grid points: one-sided FOH keeps the step exact (RK as the oracle)."""
+    from ftrm_ros.model.motion import TrapezoidalMove
+    move = TrapezoidalMove(0.0, 0.3, v_max=0.5, a_max=2.0)  # breakpoints 0, 0.25, 0.6, 0.85 s
+    assert np.allclose(move.breakpoints() / 1e-3, np.round(move.breakpoints() / 1e-3))
+    m = modal(0.01, n=3)
+    run = simulate(StageMotion(move), 1.5, modal_model=m, initial=InitialConditions(0.0, 0.0))
+    pieces, y = [], np.zeros(6)
+    edges = np.concatenate([move.breakpoints(), [1.5]])
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sdd = float(move.evaluate(np.array([0.5 * (lo + hi)]))[2][0])
+
+        def rhs(time, state, sdd=sdd):
+            q, v = state[:3], state[3:]
+            return np.concatenate([v, -2 * m.zeta * m.omega * v - m.omega**2 * q - m.tip_participation * sdd])
+        sel = (run.t >= lo - 1e-12) & (run.t <= hi + 1e-12)
+        sol = solve_ivp(rhs, (lo, hi), y, t_eval=run.t[sel], rtol=1e-12, atol=1e-15, method="DOP853")
+        pieces.append((sel, sol.y[:3]))
+        y = sol.y[:, -1]
+    for sel, ref in pieces:
+        assert np.abs(run.mode_tip[:, sel] - ref).max() < 1e-8 * np.abs(run.mode_tip).max()

@@ -116,7 +116,11 @@ def time_grid(duration: float, dt: float) -> np.ndarray:
 def simulate(motion: StageMotion, duration: float, dt: float = 1e-3, beam: BeamParams | None = None,
              model: ModelParams | None = None, initial: InitialConditions | None = None,
              modal_model: ModalModel | None = None) -> Trajectory:
-    """Simulate ``duration`` seconds on the batch path (exact for piecewise-linear s̈0 + harmonics)."""
+    """Simulate ``duration`` seconds on the batch path.
+
+    Exact to rounding when s̈0 is linear between grid points (jumps and kinks on grid points are
+    fine: put ``motion.breakpoints()`` on the dt grid), plus any harmonics.
+    """
     if not isinstance(motion, StageMotion):
         raise ParameterError("motion", motion, "must be a StageMotion")
     if modal_model is None:
@@ -125,8 +129,11 @@ def simulate(motion: StageMotion, duration: float, dt: float = 1e-3, beam: BeamP
     stepper = ModalStepper(modal_model.omega, modal_model.zeta, modal_model.tip_participation, dt,
                            motion.harmonics)
     t = time_grid(duration, stepper.dt)
-    profile_pos, profile_vel, profile_acc = motion.profile.evaluate(t)
-    eta, eta_dot = stepper.run(initial.modal_state(modal_model), t, profile_acc)
+    # s̈0 just after each grid point starts a step, just before it ends one (exact across jumps
+    # of a trapezoidal move that fall on the grid; PHYSICS.md "Numerics").
+    _, _, acc_start = motion.profile.evaluate(t, "right")
+    _, _, acc_end = motion.profile.evaluate(t, "left")
+    eta, eta_dot = stepper.run(initial.modal_state(modal_model), t, acc_start, profile_acc_end=acc_end)
     pos, vel, acc = motion.evaluate(t)
     return Trajectory(model=modal_model, t=t, stage_position=pos, stage_velocity=vel, stage_acceleration=acc,
                       mode_tip=eta, mode_tip_velocity=eta_dot)

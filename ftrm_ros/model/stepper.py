@@ -168,18 +168,24 @@ class ModalStepper:
             new += np.einsum("njab,jb->na", self.harmonic_gain, d)
         return new
 
-    def forcing_sequence(self, t: np.ndarray, profile_acc: np.ndarray) -> np.ndarray:
-        """f_k (…, num_modes, 2, N): the input term of x_{k+1} = Φ x_k + f_k on the grid t."""
+    def forcing_sequence(self, t: np.ndarray, profile_acc: np.ndarray,
+                         profile_acc_end: np.ndarray | None = None) -> np.ndarray:
+        """f_k (num_modes, 2, N): the input term of x_{k+1} = Φ x_k + f_k on the grid t.
+
+        ``profile_acc[k]`` is s̈0 at the start of step k (just after t_k) and ``profile_acc_end[k]``
+        at its end (just before t_{k+1}); they differ only where s̈0 jumps on a grid point.
+        """
         profile_acc = np.asarray(profile_acc, dtype=float)
-        f = self.g0[..., None] * profile_acc[..., None, None, :]
-        f[..., :-1] += self.g1[..., None] * profile_acc[..., None, None, 1:]
+        end = profile_acc if profile_acc_end is None else np.asarray(profile_acc_end, dtype=float)
+        f = self.g0[:, :, None] * profile_acc[None, None, :]
+        f[:, :, :-1] += self.g1[:, :, None] * end[None, None, 1:]
         if self.harmonics:
             d = self.harmonic_phase_terms(t)  # (J, 2, N)
             f = f + np.einsum("njab,jbk->nak", self.harmonic_gain, d)
         return f
 
     def run(self, initial_state: np.ndarray, t: np.ndarray, profile_acc: np.ndarray,
-            velocity: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+            velocity: bool = True, profile_acc_end: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         """Whole trajectory on the uniform grid ``t`` (t[k] = t[0] + k dt): η (n, N) and η̇ (n, N).
 
         Each mode is one second-order IIR filter: with Φ's characteristic polynomial
@@ -190,7 +196,7 @@ class ModalStepper:
         """
         t = np.asarray(t, dtype=float)
         nsteps = t.size
-        f = self.forcing_sequence(t, profile_acc)  # (n, 2, N)
+        f = self.forcing_sequence(t, profile_acc, profile_acc_end)  # (n, 2, N)
         x0 = np.asarray(initial_state, dtype=float)
         phi = self.transition
         a1 = -(phi[:, 0, 0] + phi[:, 1, 1])
