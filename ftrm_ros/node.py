@@ -1,0 +1,540 @@
+"""The `sim` node: ``ros2 run ftrm_ros sim`` (node name ``ftrm_sim``).
+
+A thin rclpy layer over :class:`ftrm_ros.engine.Engine`: parameters (declared from
+``ftrm_ros.parameters``), topics, services, the real-time loop and the recording. README.md lists
+the interface; the physics is all in ``ftrm_ros.model``.
+
+Real-time loop. A wall timer fires every publish period (at most 1 kHz, at least 50 Hz). Each
+callback works out how many physics steps of the fixed dt grid are due (simulated time =
+realtime_factor × wall time since the last anchor) and runs them, publishing every message whose
+time has come on the simulation clock; so the run is deterministic whatever the timer jitter, and
+a late callback catches up instead of drifting. A callback that had to catch up more than one
+publish period counts as an overrun; if the loop ever falls more than 0.25 s behind, the anchor is
+moved (real time is lost, counted, and reported) rather than bursting. With realtime_factor 0 each
+callback runs as many steps as fit in 20 ms of wall time.
+
+Step boundary order (also what re-simulation replays): queued parameter changes, then a queued
+``reset``, then the newest setpoint/trajectory, then one physics step. Every stamped message
+carries the simulation time of its step; the simulation clock keeps running across ``reset``
+(the physics' own t of Eq. 1 restarts at 0).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from typing import Any
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, Parameter, ParameterDescriptor,
+                                ParameterEvent, ParameterType, ParameterValue, SetParametersResult)
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker
+
+from .engine import Engine, InputError, make_setpoint, make_trajectory
+from .model.errors import ParameterError
+from .parameters import SPECS, SPEC_BY_NAME
+
+NODE_NAME = "ftrm_sim"
+
+#: High-rate streams: reliable + volatile + keep-last 10 match every default subscriber
+#: (``ros2 topic echo``/``hz``, Foxglove, rosbag2), best-effort ones included.
+STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+#: Margins are latched: a late joiner gets the current ones at once.
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+#: Inputs: keep only a few; the newest setpoint wins at each step boundary anyway.
+INPUT_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+
+MARKER_RATE_HZ = 30.0
+MARGINS_RATE_HZ = 10.0
+DIAGNOSTICS_RATE_HZ = 1.0
+MARKER_POINTS = 21
+MAX_CATCH_UP_S = 0.25
+FAST_BUDGET_S = 0.02
+
+_LEVEL = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN, "ERROR": DiagnosticStatus.ERROR}
+
+
+def stamp(ns: int) -> Time:
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def _descriptor(spec) -> ParameterDescriptor:
+    unit = f" [{spec.unit}]" if spec.unit else ""
+    when = {"live": "applies live, at the next step", "reset": "applies at the next reset",
+            "start": "read at start-up"}[spec.applies]
+    extra = "one of: " + ", ".join(spec.choices) if spec.choices else ""
+    desc = ParameterDescriptor(description=f"{spec.description}{unit}; {when}", additional_constraints=extra,
+                               read_only=spec.applies == "start")
+    if spec.kind is float and spec.low is not None:
+        desc.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high))]
+    elif spec.kind is int and spec.low is not None:
+        desc.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)]
+    return desc
+
+
+def _param_msg(name: str, value: Any) -> Parameter:
+    v = ParameterValue()
+    if isinstance(value, bool):
+        v.type, v.bool_value = ParameterType.PARAMETER_BOOL, value
+    elif isinstance(value, int):
+        v.type, v.integer_value = ParameterType.PARAMETER_INTEGER, value
+    elif isinstance(value, float):
+        v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, value
+    else:
+        v.type, v.string_value = ParameterType.PARAMETER_STRING, str(value)
+    return Parameter(name=name, value=v)
+
+
+def _multiarray(values: np.ndarray, label: str) -> Float64MultiArray:
+    msg = Float64MultiArray()
+    n = int(values.size)
+    msg.layout.dim = [MultiArrayDimension(label=label, size=n, stride=n)]
+    msg.data = values.astype(float).tolist()
+    return msg
+
+
+class SimNode(Node):
+    """The FTRM simulator node. Build, then spin; ``done`` turns true when sim.duration is reached."""
+
+    def __init__(self, *, context=None, recorder_factory=None, **kwargs):
+        super().__init__(NODE_NAME, context=context, **kwargs)
+        for spec in SPECS:
+            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+        initial = {spec.name: self.get_parameter(spec.name).value for spec in SPECS}
+        self.engine = Engine(initial)  # raises ParameterError for a bad params file: fail at start
+        self.done = False
+        self._queued_params: dict[str, Any] = {}
+        self._queued_reset = False
+        self._queued_reference = None
+        self._time_offset_ns = 0  # simulation time before the last reset
+        self.paused = False
+        self.overruns = 0
+        self.lost_real_time_s = 0.0
+        self.rejected_inputs = 0
+        self._rtf_window: list[tuple[float, int]] = []
+        self._setup_interfaces()
+        self._shape_cache_version = -1
+        self.recorder = None
+        path = initial["record.path"]
+        if path:
+            self.recorder = (recorder_factory or self._default_recorder)(path)
+            self._register_recording()
+            self._record_parameters(new=initial)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._last_margins_ns = -1
+        self._anchor()
+        self._timer = None
+        self._make_timer()
+        self._publish_margins()
+        self.get_logger().info(self._banner())
+
+    # -- set-up -------------------------------------------------------------------------------
+    def _setup_interfaces(self) -> None:
+        self.pub_deflection = self.create_publisher(Vector3Stamped, "tip/deflection", STREAM_QOS)
+        self.pub_position = self.create_publisher(PointStamped, "tip/position", STREAM_QOS)
+        self.pub_joints = self.create_publisher(JointState, "joint_states", STREAM_QOS)
+        self.pub_modes = self.create_publisher(Float64MultiArray, "modes", STREAM_QOS)
+        self.pub_margins = self.create_publisher(Float64MultiArray, "stability/margins", LATCHED_QOS)
+        self.pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", STREAM_QOS)
+        self.pub_marker = self.create_publisher(Marker, "beam/marker", STREAM_QOS)
+        self.pub_clock = self.create_publisher(Clock, "/clock", STREAM_QOS)
+        self.sub_setpoint = self.create_subscription(JointTrajectoryPoint, "stage/setpoint", self._on_setpoint,
+                                                     INPUT_QOS)
+        self.sub_trajectory = self.create_subscription(JointTrajectory, "stage/trajectory", self._on_trajectory,
+                                                       INPUT_QOS)
+        self.topic_setpoint = self.sub_setpoint.topic_name
+        self.topic_trajectory = self.sub_trajectory.topic_name
+        #: Recorded only: the reset events, so that re-simulation can replay them.
+        self.topic_events = self.resolve_topic_name("~/events")
+        self.create_service(Trigger, "reset", self._on_reset)
+        self.create_service(SetBool, "pause", self._on_pause)
+
+    def _default_recorder(self, path: str):
+        from .recording import McapRecorder
+        return McapRecorder(path, on_error=lambda err: self.get_logger().error(f"recording stopped: {err}"),
+                            custom_data={"ftrm_ros.node": NODE_NAME})
+
+    def _register_recording(self) -> None:
+        rec = self.recorder
+        for pub, cls, qos in ((self.pub_deflection, Vector3Stamped, STREAM_QOS),
+                              (self.pub_position, PointStamped, STREAM_QOS),
+                              (self.pub_joints, JointState, STREAM_QOS),
+                              (self.pub_modes, Float64MultiArray, STREAM_QOS),
+                              (self.pub_margins, Float64MultiArray, LATCHED_QOS),
+                              (self.pub_diagnostics, DiagnosticArray, STREAM_QOS),
+                              (self.pub_marker, Marker, STREAM_QOS),
+                              (self.pub_clock, Clock, STREAM_QOS)):
+            rec.add_topic(pub.topic_name, cls, qos)
+        rec.add_topic(self.topic_setpoint, JointTrajectoryPoint, INPUT_QOS)
+        rec.add_topic(self.topic_trajectory, JointTrajectory, INPUT_QOS)
+        rec.add_topic("/parameter_events", ParameterEvent, STREAM_QOS)
+        rec.add_topic(self.topic_events, String, STREAM_QOS)
+        rec.write_metadata("ftrm_ros.parameters", {k: json.dumps(v) for k, v in self.engine.config.items()})
+
+    def _record(self, topic: str, msg) -> None:
+        if self.recorder is not None:
+            self.recorder.write(topic, msg, self.now_ns)
+
+    def _record_parameters(self, new: dict | None = None, changed: dict | None = None) -> None:
+        if self.recorder is None:
+            return
+        event = ParameterEvent(stamp=stamp(self.now_ns), node=self.get_fully_qualified_name())
+        event.new_parameters = [_param_msg(k, v) for k, v in (new or {}).items()]
+        event.changed_parameters = [_param_msg(k, v) for k, v in (changed or {}).items()]
+        self._record("/parameter_events", event)
+
+    def _banner(self) -> str:
+        c, m = self.engine.config, self.engine.modal
+        return (f"FTRM sim: {m.num_modes} modes ({c['model.forcing']} forcing), omega_1 = {m.omega[0]:.4f} rad/s, "
+                f"disturbance {c['disturbance.amplitude']:g} m at {c['disturbance.frequency']:g} rad/s, "
+                f"{c['motion.profile']}, dt = {c['sim.dt']:g} s, realtime_factor {c['sim.realtime_factor']:g}"
+                + (f", recording to {self.recorder.path}" if self.recorder else ""))
+
+    # -- time -----------------------------------------------------------------------------------
+    @property
+    def dt_ns(self) -> int:
+        return int(round(self.engine.dt * 1e9))
+
+    @property
+    def now_ns(self) -> int:
+        """Simulation time of the current step [ns], continuous across resets."""
+        return self._time_offset_ns + self.engine.step_index * self.dt_ns
+
+    def _anchor(self) -> None:
+        self._anchor_wall = time.monotonic()
+        self._anchor_step = self.engine.step_index
+
+    def _publish_every(self) -> int:
+        return max(1, int(round(1.0 / (self.engine.config["sim.publish_rate"] * self.engine.dt))))
+
+    def _make_timer(self) -> None:
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+        period = min(max(1.0 / self.engine.config["sim.publish_rate"], 1e-3), 0.02)
+        self._timer = self.create_timer(period, self._on_timer)
+
+    # -- callbacks ------------------------------------------------------------------------------
+    def _on_set_parameters(self, params: list) -> SetParametersResult:
+        changes = {p.name: p.value for p in params}
+        try:
+            for name in changes:
+                if name not in SPEC_BY_NAME:
+                    raise ParameterError(name, changes[name], "is not a parameter of ftrm_sim")
+                if SPEC_BY_NAME[name].applies == "start":
+                    raise ParameterError(name, changes[name], "is read only once at start-up")
+            self.engine.check({**self._queued_params, **changes})
+        except ParameterError as err:
+            self.get_logger().warning(f"rejected parameters: {err}", throttle_duration_sec=1.0)
+            return SetParametersResult(successful=False, reason=str(err))
+        self._queued_params.update(changes)
+        return SetParametersResult(successful=True)
+
+    def _on_setpoint(self, msg: JointTrajectoryPoint) -> None:
+        try:
+            ref = make_setpoint(0.0, msg.positions, msg.velocities, msg.accelerations)
+        except InputError as err:
+            self._reject("stage/setpoint", err)
+            return
+        self._queued_reference = ("setpoint", msg, ref)
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        try:
+            rel = [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points]
+            ref = make_trajectory(0.0, msg.joint_names, rel, [p.positions for p in msg.points],
+                                  [p.velocities for p in msg.points])
+        except InputError as err:
+            self._reject("stage/trajectory", err)
+            return
+        self._queued_reference = ("trajectory", msg, ref)
+
+    def _reject(self, topic: str, err: Exception) -> None:
+        self.rejected_inputs += 1
+        self.get_logger().warning(f"rejected {topic} message: {err}", throttle_duration_sec=1.0)
+
+    def _on_reset(self, request, response):
+        try:
+            self.engine.check(self._queued_params)  # pending values must still build together
+        except ParameterError as err:
+            response.success, response.message = False, f"reset refused: {err}"
+            return response
+        self._queued_reset = True
+        if self.paused:
+            self._apply_boundary()
+        response.success = True
+        response.message = "reset at the next step boundary" + (
+            f"; applying {sorted(self.engine.pending_reset)}" if self.engine.pending_reset else "")
+        return response
+
+    def _on_pause(self, request, response):
+        self.paused = bool(request.data)
+        if not self.paused:
+            self._anchor()
+        response.success = True
+        response.message = "paused" if self.paused else "running"
+        return response
+
+    # -- the loop -------------------------------------------------------------------------------
+    def _apply_boundary(self) -> None:
+        """Everything that takes effect between two steps, in the documented order."""
+        eng = self.engine
+        if self._queued_params:
+            changes, self._queued_params = self._queued_params, {}
+            try:
+                held = eng.apply(changes)
+            except ParameterError as err:  # validated when set; defensive only
+                self.get_logger().error(f"could not apply parameters: {err}")
+            else:
+                self._record_parameters(changed=changes)
+                if held:
+                    self.get_logger().info(f"{held} take effect at the next reset")
+                if any(n in changes for n in ("sim.publish_rate",)):
+                    self._make_timer()
+                if "sim.realtime_factor" in changes:
+                    self._anchor()
+                if any(n.startswith(("disturbance.", "stability.")) for n in changes):
+                    self._publish_margins()
+        if self._queued_reset:
+            self._queued_reset = False
+            before_ns = self.now_ns
+            try:
+                eng.reset()
+            except ParameterError as err:
+                self.get_logger().error(f"reset failed, state kept: {err}")
+            else:
+                self._time_offset_ns = before_ns
+                self._record(self.topic_events, String(data="reset"))
+                self._queued_reference = None
+                self._anchor()
+                self._make_timer()
+                self._publish_margins()
+        if self._queued_reference is not None:
+            kind, msg, ref = self._queued_reference
+            self._queued_reference = None
+            eng.set_reference(ref.__class__(ref.times + eng.time, ref.positions, ref.velocities, ref.accelerations))
+            self._record(self.topic_setpoint if kind == "setpoint" else self.topic_trajectory, msg)
+
+    def _on_timer(self) -> None:
+        if self.done:
+            return
+        if self.paused:
+            self._apply_boundary()  # parameters and reset still apply while paused
+            return
+        eng = self.engine
+        rtf = eng.config["sim.realtime_factor"]
+        every = self._publish_every()
+        start = time.monotonic()
+        if rtf > 0:
+            due = self._anchor_step + int(math.floor((start - self._anchor_wall) * rtf / eng.dt + 1e-9))
+            behind = due - eng.step_index
+            if behind * eng.dt / rtf > MAX_CATCH_UP_S:
+                self.lost_real_time_s += behind * eng.dt / rtf - MAX_CATCH_UP_S
+                self.overruns += 1
+                due = eng.step_index + int(MAX_CATCH_UP_S * rtf / eng.dt)
+                self._anchor_wall = start - (due - self._anchor_step) * eng.dt / rtf
+            elif behind > every:
+                self.overruns += 1
+            while eng.step_index < due and not self.done:
+                self._one_step(every)
+        else:
+            while time.monotonic() - start < FAST_BUDGET_S and not self.done:
+                self._one_step(every)
+        self._rtf_window.append((time.monotonic(), self.now_ns))
+        if len(self._rtf_window) > 200:
+            del self._rtf_window[:100]
+
+    def _one_step(self, every: int) -> None:
+        eng = self.engine
+        self._apply_boundary()
+        eng.step()
+        k = eng.step_index
+        now = self.now_ns
+        if k % every == 0:
+            self._publish_streams(now)
+        if self._due(now, MARKER_RATE_HZ):
+            self._publish_marker(now)
+        if self._due(now, MARGINS_RATE_HZ):
+            self._publish_margins()
+        if self._due(now, DIAGNOSTICS_RATE_HZ):
+            self._publish_diagnostics(now)
+        duration = eng.config["sim.duration"]
+        if duration > 0 and now >= int(round(duration * 1e9)):
+            self.done = True
+
+    def _due(self, now_ns: int, rate_hz: float) -> bool:
+        period = int(round(1e9 / rate_hz))
+        return now_ns % period < self.dt_ns
+
+    # -- publishing -----------------------------------------------------------------------------
+    def _publish(self, pub, topic: str, msg) -> None:
+        pub.publish(msg)
+        self._record(topic, msg)
+
+    def _publish_streams(self, now: int) -> None:
+        eng = self.engine
+        t = stamp(now)
+        w = eng.tip_deflection
+        s, sd, _ = eng.stage()
+        defl = Vector3Stamped()
+        defl.header.stamp, defl.header.frame_id = t, "stage"
+        defl.vector.y = w
+        self._publish(self.pub_deflection, self.pub_deflection.topic_name, defl)
+        pos = PointStamped()
+        pos.header.stamp, pos.header.frame_id = t, "world"
+        pos.point = Point(x=eng.modal.beam.length, y=s + w, z=0.0)
+        self._publish(self.pub_position, self.pub_position.topic_name, pos)
+        joints = JointState()
+        joints.header.stamp = t
+        joints.name = ["stage"]
+        joints.position, joints.velocity, joints.effort = [s], [sd], [eng.drive_force()]
+        self._publish(self.pub_joints, self.pub_joints.topic_name, joints)
+        self._publish(self.pub_modes, self.pub_modes.topic_name, _multiarray(eng.state[:, 0], "mode"))
+        if eng.config["sim.publish_clock"]:
+            self._publish(self.pub_clock, self.pub_clock.topic_name, Clock(clock=t))
+
+    def _publish_marker(self, now: int) -> None:
+        eng = self.engine
+        if self._shape_cache_version != eng.margins_version:
+            self._marker_x = np.linspace(0.0, eng.modal.beam.length, MARKER_POINTS)
+            self._marker_shape = eng.modal.shape_ratio(self._marker_x)  # (n, points)
+            self._shape_cache_version = eng.margins_version
+        s, _, _ = eng.stage()
+        w = self._marker_shape.T @ eng.state[:, 0]
+        marker = Marker()
+        marker.header.stamp, marker.header.frame_id = stamp(now), "world"
+        marker.ns, marker.id = "ftrm_beam", 0
+        marker.type, marker.action = Marker.LINE_STRIP, Marker.ADD
+        marker.pose.orientation.w = 1.0
+        marker.scale.x = 0.005
+        marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.2, 0.6, 1.0, 1.0
+        marker.points = [Point(x=float(x), y=float(s + wi), z=0.0) for x, wi in zip(self._marker_x, w)]
+        self._publish(self.pub_marker, self.pub_marker.topic_name, marker)
+
+    def _publish_margins(self) -> None:
+        msg = _multiarray(self.engine.margins.margin, "mode")
+        self._publish(self.pub_margins, self.pub_margins.topic_name, msg)
+
+    def achieved_realtime_factor(self) -> float:
+        if len(self._rtf_window) < 2:
+            return 0.0
+        (w0, s0), (w1, s1) = self._rtf_window[max(0, len(self._rtf_window) - 100)], self._rtf_window[-1]
+        return (s1 - s0) * 1e-9 / (w1 - w0) if w1 > w0 else 0.0
+
+    def _publish_diagnostics(self, now: int) -> None:
+        eng = self.engine
+        mg = eng.margins
+        tolerance = eng.config["stability.tolerance"]
+        statuses = []
+        for n, level in enumerate(mg.status(tolerance)):
+            st = DiagnosticStatus(level=_LEVEL[level], name=f"{NODE_NAME}: mode {n + 1}", hardware_id=NODE_NAME)
+            st.message = {"OK": "outside the resonance band", "WARN": "near the resonance band",
+                          "ERROR": "inside the resonance band"}[level]
+            st.values = [KeyValue(key=k, value=f"{v:.6g}") for k, v in (
+                ("omega_n [rad/s]", mg.omega[n]), ("detuning [rad/s]", mg.detuning[n]),
+                ("band_half_width [rad/s]", mg.half_width[n]), ("margin [rad/s]", mg.margin[n]),
+                ("amplification", mg.amplification[n]), ("predicted_amplitude [m]", mg.predicted_amplitude[n]))]
+            st.values.append(KeyValue(key="criterion", value=mg.criterion))
+            statuses.append(st)
+        large = eng.large_deflection
+        sim = DiagnosticStatus(name=f"{NODE_NAME}: simulator", hardware_id=NODE_NAME,
+                               level=DiagnosticStatus.WARN if (large or self.overruns) else DiagnosticStatus.OK)
+        sim.message = ("tip deflection above 3 % of L: past linear theory" if large else
+                       ("step overruns" if self.overruns else "running"))
+        rec = self.recorder
+        values = {"achieved_realtime_factor": f"{self.achieved_realtime_factor():.4f}",
+                  "step_overruns": str(self.overruns), "lost_real_time [s]": f"{self.lost_real_time_s:.3f}",
+                  "simulation_time [s]": f"{now * 1e-9:.3f}",
+                  "tip_deflection_over_length": f"{abs(eng.tip_deflection) / eng.modal.beam.length:.4f}",
+                  "large_deflection": str(large).lower(), "rejected_inputs": str(self.rejected_inputs),
+                  "recording": str(rec.path) if rec else "off"}
+        if rec is not None:
+            values.update({"recorded_messages": str(rec.messages_written), "dropped_messages": str(rec.messages_dropped),
+                           "recording_error": str(rec.error) if rec.error else ""})
+        sim.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        msg = DiagnosticArray(status=statuses + [sim])
+        msg.header.stamp = stamp(now)
+        self._publish(self.pub_diagnostics, "/diagnostics", msg)
+
+    # -- shutdown -------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Close the recording (idempotent)."""
+        if self.recorder is not None:
+            self.recorder.close()
+
+    def summary(self) -> str:
+        eng = self.engine
+        lines = [f"simulated {self.now_ns * 1e-9:.3f} s ({eng.step_index} steps since the last reset)",
+                 f"tip deflection: final {eng.tip_deflection * 1e3:+.4f} mm, peak |w(L)| "
+                 f"{eng.peak_tip_deflection * 1e3:.4f} mm ({100 * eng.peak_tip_deflection / eng.modal.beam.length:.2f} % of L)",
+                 "margins [rad/s]: " + ", ".join(f"{m:+.3f}" for m in eng.margins.margin),
+                 f"achieved real-time factor {self.achieved_realtime_factor():.4f}, step overruns {self.overruns}"]
+        if eng.peak_tip_deflection > 0.03 * eng.modal.beam.length:
+            lines.append("warning: the tip deflection exceeded 3 % of L, the edge of linear beam theory")
+        if self.recorder is not None:
+            r = self.recorder
+            lines.append(f"recorded {r.messages_written} messages to {r.path}"
+                         + (f" ({r.messages_dropped} dropped)" if r.messages_dropped else "")
+                         + (f"; recording error: {r.error}" if r.error else ""))
+        return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run ftrm_ros sim``; exits 0 on SIGINT/SIGTERM or at sim.duration."""
+    argv = sys.argv if argv is None else argv
+    rclpy.init(args=argv)
+    parser = argparse.ArgumentParser(prog="sim", description="FTRM simulator node (ROS parameters via --ros-args)")
+    parser.add_argument("--executor", choices=("single", "events"), default="single",
+                        help="rclpy executor (single: SingleThreadedExecutor, the measured default)")
+    args = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    node = None
+    try:
+        try:
+            node = SimNode()
+        except ParameterError as err:
+            print(f"ftrm_sim: bad parameter: {err}", file=sys.stderr)
+            return 2
+        except OSError as err:
+            print(f"ftrm_sim: cannot record to {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
+            return 2
+        replay = node.engine.config["replay.input"]
+        if replay:
+            from .resim import resimulate_and_report
+            return resimulate_and_report(replay)
+        if args.executor == "events":
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+        else:
+            executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not node.done:
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.close()
+            print(node.summary())
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

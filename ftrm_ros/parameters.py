@@ -1,0 +1,145 @@
+"""The `sim` node's parameters: one table for names, defaults, units, ranges and when they apply.
+
+The node declares its ROS parameters from this table (with descriptors) and the ROS-free engine
+validates against it, so the two cannot disagree; ``config/ftrm.yaml`` holds the same defaults
+(a test checks it). ``live`` parameters apply at the next step boundary, atomically; ``reset``
+parameters are validated when set and take effect at the next ``reset`` service call;
+``start`` parameters are read once at start-up (read-only afterwards).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from .model.errors import ParameterError
+from .model.params import FORCING_CONVENTIONS, MAX_MODES
+from .model.stability import CRITERIA
+
+PROFILES = ("constant_acceleration", "constant_velocity", "hold", "setpoint")
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    default: Any
+    description: str
+    unit: str = ""
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] = ()
+    applies: str = "live"  # live | reset | start
+
+    @property
+    def kind(self) -> type:
+        return type(self.default)
+
+    def allowed(self) -> str:
+        if self.choices:
+            return "must be one of " + " | ".join(self.choices)
+        if self.kind is bool:
+            return "must be true or false"
+        if self.kind is str:
+            return "must be a string"
+        what = "an integer" if self.kind is int else "a finite number"
+        rng = f" in [{self.low:g}, {self.high:g}]" if self.low is not None else ""
+        return f"must be {what}{rng}" + (f" [{self.unit}]" if self.unit else "")
+
+    def check(self, value: Any) -> Any:
+        """Return the value converted to this parameter's type, or raise ParameterError."""
+        kind = self.kind
+        if kind is bool:
+            if not isinstance(value, bool):
+                raise ParameterError(self.name, value, self.allowed())
+            return value
+        if kind is str:
+            if not isinstance(value, str) or (self.choices and value not in self.choices):
+                raise ParameterError(self.name, value, self.allowed())
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(self.name, value, self.allowed())
+        if kind is int:
+            if isinstance(value, float):
+                if not value.is_integer():
+                    raise ParameterError(self.name, value, self.allowed())
+                value = int(value)
+        else:
+            value = float(value)
+            if not math.isfinite(value):
+                raise ParameterError(self.name, value, self.allowed())
+        if self.low is not None and not (self.low <= value <= self.high):
+            raise ParameterError(self.name, value, self.allowed())
+        return value
+
+
+SPECS: tuple[ParamSpec, ...] = (
+    ParamSpec("beam.length", 0.575, "Arm length L", "m", 0.01, 10.0, applies="reset"),
+    ParamSpec("beam.width", 0.028, "Arm width b", "m", 1e-4, 1.0, applies="reset"),
+    ParamSpec("beam.thickness", 0.001, "Arm thickness h", "m", 1e-5, 0.1, applies="reset"),
+    ParamSpec("beam.youngs_modulus", 197e9, "Young's modulus E", "Pa", 1e6, 1e12, applies="reset"),
+    ParamSpec("beam.density", 7850.0, "Density rho", "kg/m^3", 10.0, 1e5, applies="reset"),
+    ParamSpec("beam.tip_mass", 0.0, "End-effector (tip) mass M_t", "kg", 0.0, 100.0, applies="reset"),
+    ParamSpec("beam.damping_ratio", 0.0, "Modal damping ratio zeta, all modes (the paper: 0)", "", 0.0, 2.0,
+              applies="reset"),
+    ParamSpec("model.num_modes", 5, "Number of assumed modes", "", 1, MAX_MODES, applies="reset"),
+    ParamSpec("model.forcing", "corrected", "Modal forcing: corrected (Gamma_n) or paper (Eq. 16 as printed)",
+              choices=FORCING_CONVENTIONS, applies="reset"),
+    ParamSpec("disturbance.amplitude", 0.001, "Disturbance amplitude gamma of gamma sin(eps t + phi)", "m", 0.0, 0.1),
+    ParamSpec("disturbance.frequency", 15.0, "Disturbance frequency eps", "rad/s", 0.0, 1e4),
+    ParamSpec("disturbance.phase", 0.0, "Disturbance phase phi", "rad", -100.0, 100.0),
+    ParamSpec("stage.mass", 1.0, "Slider mass m_s (for the drive force)", "kg", 0.0, 1e4),
+    ParamSpec("stage.servo_bandwidth", 60.0, "Stage servo bandwidth for velocity/position tracking", "rad/s",
+              0.1, 1e4),
+    ParamSpec("stage.max_acceleration", 50.0, "Stage acceleration limit of the servo", "m/s^2", 1e-3, 1e4),
+    ParamSpec("motion.profile", "constant_acceleration", "Stage motion", choices=PROFILES),
+    ParamSpec("motion.acceleration", 0.1, "Stage acceleration a (constant_acceleration)", "m/s^2", -100.0, 100.0),
+    ParamSpec("motion.velocity", 0.01, "Stage velocity v (constant_velocity)", "m/s", -10.0, 10.0),
+    ParamSpec("initial.tip_deflection", -0.001, "Initial tip deflection w(L,0), first-mode shape", "m", -0.5, 0.5,
+              applies="reset"),
+    ParamSpec("initial.tip_velocity", 0.001, "Initial tip velocity dw/dt(L,0), first-mode shape", "m/s",
+              -100.0, 100.0, applies="reset"),
+    ParamSpec("stability.criterion", "amplitude", "Margin criterion: amplitude (sound) or paper_eq30 (Eq. 30)",
+              choices=CRITERIA),
+    ParamSpec("stability.tolerance", 0.001, "Allowable stationary tip amplitude W*", "m", 1e-9, 10.0),
+    ParamSpec("sim.dt", 0.001, "Physics step", "s", 1e-5, 0.01, applies="reset"),
+    ParamSpec("sim.publish_rate", 1000.0, "Rate of the high-rate topics (on the simulation clock)", "Hz",
+              0.1, 10000.0),
+    ParamSpec("sim.realtime_factor", 1.0, "Simulated seconds per wall second; 0 = as fast as possible", "",
+              0.0, 1000.0),
+    ParamSpec("sim.duration", 0.0, "Simulated time after which the node closes its recording and exits; 0 = run "
+              "until stopped", "s", 0.0, 1e7),
+    ParamSpec("sim.publish_clock", False, "Publish /clock with the simulation time"),
+    ParamSpec("record.path", "", "MCAP file or folder to record to; empty = off", applies="start"),
+    ParamSpec("replay.input", "", "MCAP file of an earlier run to re-simulate (parameters and inputs from it)",
+              applies="start"),
+)
+
+SPEC_BY_NAME = {spec.name: spec for spec in SPECS}
+
+
+def defaults() -> dict[str, Any]:
+    return {spec.name: spec.default for spec in SPECS}
+
+
+def validate(values: dict[str, Any]) -> dict[str, Any]:
+    """Check every value and the cross-parameter rules; return a new, complete config or raise.
+
+    Unknown names raise. Cross rules: the publish period must be a whole number of steps no
+    shorter than one step, and dt must resolve the disturbance (8 steps a period).
+    """
+    config = defaults()
+    for name, value in values.items():
+        spec = SPEC_BY_NAME.get(name)
+        if spec is None:
+            raise ParameterError(name, value, "is not a parameter of ftrm_sim")
+        config[name] = spec.check(value)
+    dt = config["sim.dt"]
+    if config["sim.publish_rate"] * dt > 1.0 + 1e-9:
+        raise ParameterError("sim.publish_rate", config["sim.publish_rate"],
+                             f"must be <= 1/sim.dt = {1.0 / dt:g} Hz")
+    eps = config["disturbance.frequency"]
+    if config["disturbance.amplitude"] > 0 and eps * dt > 2 * math.pi / 8:
+        raise ParameterError("disturbance.frequency", eps,
+                             f"must be <= {2 * math.pi / (8 * dt):.6g} rad/s to be resolved by sim.dt = {dt:g} s "
+                             "(8 steps a period)")
+    return config
