@@ -1,0 +1,849 @@
+"""Record ROS 2 messages to an MCAP file laid out the way rosbag2's MCAP storage plugin writes it.
+
+What a file written by :class:`McapRecorder` contains (rosbag2 Jazzy, ``rosbag2_storage_mcap``
+``MCAPStorage::create_topic`` / ``write`` / ``update_metadata``, and ``rosbag2_cpp``
+``LocalMessageDefinitionSource``):
+
+- header profile ``ros2``;
+- one Schema per message type, named ``pkg/msg/Type``, encoding ``ros2msg``, whose text is the
+  type's ``.msg`` file followed by every transitive dependency once (a line of 80 ``=``, a line
+  ``MSG: pkg/Type``, then that type's ``.msg``) -- see :func:`message_definition`;
+- one Channel per topic, message encoding ``cdr``, metadata ``offered_qos_profiles`` (rosbag2's
+  metadata-version-9 YAML for a list of QoS profiles, see :func:`offered_qos_profiles_yaml`) and
+  ``topic_type_hash`` (the ``RIHS01_...`` type description hash, see
+  :func:`type_description_hash`);
+- Message records with the CDR bytes of ``rclpy.serialization.serialize_message``,
+  ``log_time`` = the caller's simulation time [ns], ``publish_time`` = wall-clock time [ns] when
+  :meth:`McapRecorder.write` was called, ``sequence`` = a per-topic count of ``write`` calls
+  (starting at 1), so a gap in the sequence shows where messages were dropped;
+- at close, a Metadata record named ``rosbag2`` holding ``serialized_metadata``: the YAML of
+  rosbag2's ``BagMetadata`` (version 9, ``storage_identifier: mcap``, ``ros_distro``), which is
+  what ``ros2 bag info`` / ``ros2 bag play`` read back from a single ``.mcap`` file;
+- chunks compressed with zstd, chunk/data/summary CRCs, message indexes, and a summary section
+  (repeated schemas and channels, statistics, chunk and metadata indexes, summary offsets).
+
+Deviations from rosbag2, on purpose: rosbag2's default writer options are *uncompressed* chunks
+without chunk CRCs (here: zstd and CRCs, as requested for this project); the ``rosbag2`` metadata
+record is written once, at close (rosbag2 writes it at open and again at close); ``wstring`` is
+treated as a primitive when collecting dependencies (rosbag2's list lacks it and would fall back to
+IDL); there is no IDL fallback (every interface installed here ships a ``.msg`` file).
+
+Real-time use. :meth:`McapRecorder.write` only appends to a bounded in-memory queue (a
+``collections.deque``; no lock, no I/O, no serialisation) and returns at once; when the queue is
+full the message is counted in :attr:`McapRecorder.messages_dropped` instead of blocking or
+growing memory. A background thread serialises, chunks, compresses and writes, in slices of a few
+messages with a 0.2 ms sleep between them so that it hands the GIL back to the real-time loop
+(see ``McapRecorder._drain``; no pauses while closing or when the queue is over half full).
+
+Crash safety: the background thread ends the current chunk and hands the file everything written
+so far at least every ``flush_period_s`` (the public ``mcap.writer.Writer.flush`` of mcap 1.6.0;
+no private API is used), and writes through an unbuffered file descriptor, so a process killed
+with SIGKILL leaves a file that a streaming reader (``mcap.reader.make_reader`` on a non-seekable
+stream, or ``mcap.stream_reader.StreamReader``) reads up to about ``flush_period_s`` before the
+kill, ending at a record boundary (or, rarely, in one record cut short). Iterate such a file with
+``iter_messages(log_time_order=False)`` -- the default ``log_time_order=True`` of the
+non-seeking reader loads everything before yielding anything, so the error at the truncated tail
+would come first -- and stop at the ``EndOfFile`` (or other error) it raises at the tail. Data
+handed to the kernel survives the death of the process, not a power cut: the file is
+``fsync``-ed only at close.
+
+I/O errors (a full disk ``ENOSPC``, a file size limit ``EFBIG``, ``EIO``, ...) never reach the
+caller's thread: the background thread stores a :class:`RecordingError` in
+:attr:`McapRecorder.error`, calls the optional ``on_error`` callback, cuts the file back to the end
+of the last complete write (so it ends exactly at a record boundary), and stops recording; later
+``write`` calls count as dropped. What was written before stays readable by a streaming reader
+(the file has no summary then; ``mcap recover`` can add one).
+"""
+from __future__ import annotations
+
+import atexit
+import collections
+import errno
+import itertools
+import json
+import operator
+import os
+import re
+import threading
+import time
+from datetime import datetime
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+
+import yaml
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
+from rclpy.qos import (
+    QoSDurabilityPolicy,
+    QoSHistoryPolicy,
+    QoSLivelinessPolicy,
+    QoSProfile,
+    QoSReliabilityPolicy,
+)
+from rclpy.serialization import serialize_message
+
+__all__ = [
+    "DefinitionNotFoundError",
+    "McapRecorder",
+    "RecordingError",
+    "message_definition",
+    "message_type_name",
+    "offered_qos_profiles_yaml",
+    "resolve_output_path",
+    "type_description_hash",
+]
+
+PROFILE = "ros2"
+SCHEMA_ENCODING = "ros2msg"
+MESSAGE_ENCODING = "cdr"
+STORAGE_IDENTIFIER = "mcap"
+#: rosbag2 ``BagMetadata::version`` in Jazzy (9: QoS policies as strings, QoS lists as YAML lists).
+BAG_METADATA_VERSION = 9
+#: Used for ``ros_distro`` when the ``ROS_DISTRO`` environment variable is not set (the PyPI wheels
+#: do not set it).
+DEFAULT_ROS_DISTRO = "jazzy"
+#: Name of the metadata record rosbag2 reads back (``MCAPStorage::read_metadata``).
+ROSBAG2_METADATA_NAME = "rosbag2"
+DEFINITION_DELIMITER = "=" * 80 + "\n"
+FILE_NAME_PREFIX = "ftrm_"
+FILE_EXTENSION = ".mcap"
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+
+# --------------------------------------------------------------------------------------------
+# Output path
+# --------------------------------------------------------------------------------------------
+
+def resolve_output_path(path: PathLike, now: Optional[datetime] = None) -> Path:
+    """Return the absolute path of the MCAP file to create for the user-given ``path``.
+
+    - ``path`` names an existing folder, or ends in ``/``: the file is
+      ``<folder>/ftrm_YYYYmmdd_HHMMSS.mcap`` (local time ``now``, default: the current time); if
+      that name is taken, ``_1``, ``_2``, ... is appended to the stem (never overwritten).
+    - otherwise ``path`` names the file; ``.mcap`` is appended unless it already ends so (like
+      rosbag2 does). An existing file is never overwritten: :class:`FileExistsError`.
+
+    A missing folder raises :class:`FileNotFoundError`, a folder without write permission (or on
+    a read-only file system) :class:`PermissionError`; every error names the path. ``~`` is
+    expanded. The check is advisory: :class:`McapRecorder` creates the file with ``O_EXCL``.
+    """
+    raw = os.fspath(path)
+    if not raw:
+        raise ValueError("recording path is empty")
+    given = Path(raw).expanduser()
+    if raw.endswith(("/", os.sep)) or given.is_dir():
+        folder = given
+        if not folder.is_dir():
+            raise FileNotFoundError(errno.ENOENT, "recording folder does not exist", str(folder))
+        stamp = (now if now is not None else datetime.now()).strftime("%Y%m%d_%H%M%S")
+        target = folder / f"{FILE_NAME_PREFIX}{stamp}{FILE_EXTENSION}"
+        for counter in itertools.count(1):
+            if not os.path.lexists(target):
+                break
+            target = folder / f"{FILE_NAME_PREFIX}{stamp}_{counter}{FILE_EXTENSION}"
+    else:
+        target = given if given.suffix.lower() == FILE_EXTENSION else given.with_name(
+            given.name + FILE_EXTENSION)
+        if os.path.lexists(target):
+            raise FileExistsError(errno.EEXIST, "refusing to overwrite existing file", str(target))
+        folder = target.parent
+        if not folder.is_dir():
+            raise FileNotFoundError(
+                errno.ENOENT, "folder for the recording does not exist", str(folder))
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise PermissionError(errno.EACCES, "recording folder is not writable", str(folder))
+    return target.absolute()
+
+
+# --------------------------------------------------------------------------------------------
+# Message types: names, definitions (schemas), type hashes, QoS
+# --------------------------------------------------------------------------------------------
+
+class DefinitionNotFoundError(LookupError):
+    """No installed ``.msg`` file (or type description) for a message type name."""
+
+
+def message_type_name(msg_class: type) -> str:
+    """``pkg/msg/Type`` of a rosidl-generated Python message class (e.g. ``std_msgs/msg/String``).
+
+    The generated module is ``<pkg>.msg._<type>``, the class is ``<Type>``.
+    """
+    parts = getattr(msg_class, "__module__", "").split(".")
+    if len(parts) < 3 or parts[1] != "msg" or not hasattr(type(msg_class), "_TYPE_SUPPORT"):
+        raise TypeError(f"{msg_class!r} is not a ROS 2 message class (rosidl-generated)")
+    return f"{parts[0]}/{parts[1]}/{msg_class.__name__}"
+
+
+_ROS_NAME = r"[a-zA-Z][a-zA-Z0-9_]*"
+_TYPE_NAME_WITH_NAMESPACE = re.compile(rf"^({_ROS_NAME})/({_ROS_NAME})/({_ROS_NAME})$")
+_TYPE_NAME_WITHOUT_NAMESPACE = re.compile(rf"^({_ROS_NAME})/({_ROS_NAME})$")
+# rosbag2_cpp local_message_definition_source.cpp MSG_FIELD_TYPE_REGEX: the field type at the start
+# of a line ("foo_msgs/Bar" in "foo_msgs/Bar[] bar"); comment lines never match.
+_MSG_FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
+# rosbag2's PRIMITIVE_TYPES, plus "wstring" (see the module docstring).
+_PRIMITIVE_TYPES = frozenset({
+    "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
+    "uint32", "int64", "uint64", "string", "wstring"})
+_MAX_DEFINITION_DEPTH = 50  # ROSBAG2_CPP_LOCAL_MESSAGE_DEFINITION_SOURCE_MAX_RECURSION_DEPTH
+
+
+def _split_type_name(type_name: str) -> Tuple[str, str, str]:
+    """``(package, namespace, Type)`` from ``pkg/msg/Type`` or ``pkg/Type`` (namespace ``msg``)."""
+    match = _TYPE_NAME_WITH_NAMESPACE.match(type_name)
+    if match:
+        return match.group(1), match.group(2), match.group(3)
+    match = _TYPE_NAME_WITHOUT_NAMESPACE.match(type_name)
+    if match:
+        return match.group(1), "msg", match.group(2)
+    raise ValueError(f"invalid message type name {type_name!r} (expected pkg/msg/Type)")
+
+
+def _interface_file(type_name: str, extension: str) -> Path:
+    package, namespace, name = _split_type_name(type_name)
+    try:
+        share = get_package_share_directory(package)
+    except (PackageNotFoundError, ValueError) as exc:
+        raise DefinitionNotFoundError(
+            f"no definition for {type_name!r}: package {package!r} is not in the ament index "
+            f"(is AMENT_PREFIX_PATH set?)") from exc
+    path = Path(share) / namespace / f"{name}{extension}"
+    if not path.is_file():
+        raise DefinitionNotFoundError(f"no definition for {type_name!r}: {path} does not exist")
+    return path
+
+
+@lru_cache(maxsize=None)
+def _msg_file_text(type_name: str) -> str:
+    # Bytes as installed (rosbag2 reads the file unmodified; no newline translation).
+    return _interface_file(type_name, ".msg").read_bytes().decode("utf-8")
+
+
+def _msg_dependencies(text: str, package: str) -> List[str]:
+    """Field types of a ``.msg`` text that are not primitives, qualified and sorted
+    (rosbag2: ``parse_msg_dependencies`` into a ``std::set<std::string>``)."""
+    found = set()
+    for match in _MSG_FIELD_TYPE.finditer(text):
+        field_type = match.group(1)
+        if field_type in _PRIMITIVE_TYPES:
+            continue
+        found.add(field_type if "/" in field_type else f"{package}/{field_type}")
+    return sorted(found)
+
+
+@lru_cache(maxsize=None)
+def message_definition(type_name: str) -> str:
+    """The complete ``ros2msg`` definition of ``type_name`` as rosbag2 stores it in a Schema.
+
+    Implements ``rosbag2_cpp::LocalMessageDefinitionSource::get_full_text`` for ``.msg`` files:
+    the type's ``.msg`` text, then, depth first in sorted order, each dependency not yet seen as
+    ``"\\n" + "=" * 80 + "\\n" + "MSG: " + dep + "\\n" + dep's .msg text``, where ``dep`` is written
+    the way the field type names it (``std_msgs/Header``; same-package types get the package
+    prefixed). Texts are read from ``share/<pkg>/msg/<Type>.msg`` via the ament index.
+
+    ``type_name`` is ``pkg/msg/Type`` or ``pkg/Type``. Raises :class:`DefinitionNotFoundError`.
+    """
+    seen = set()
+
+    def append_recursive(name: str, depth: int) -> str:
+        if depth <= 0:
+            raise RecursionError(f"reached max recursion depth resolving definition of {type_name}")
+        text = _msg_file_text(name)
+        result = text
+        for dependency in _msg_dependencies(text, _split_type_name(name)[0]):
+            if dependency not in seen:
+                seen.add(dependency)
+                result += "\n" + DEFINITION_DELIMITER + f"MSG: {dependency}\n"
+                result += append_recursive(dependency, depth - 1)
+        return result
+
+    return append_recursive(type_name, _MAX_DEFINITION_DEPTH)
+
+
+@lru_cache(maxsize=None)
+def type_description_hash(type_name: str) -> str:
+    """The ``RIHS01_<sha256>`` type description hash of ``type_name`` (REP 2016), read from the
+    ``share/<pkg>/msg/<Type>.json`` type description that rosidl installs beside the ``.msg``.
+    rosbag2 stores the publisher's hash, which is this value, as ``topic_type_hash``."""
+    package, namespace, name = _split_type_name(type_name)
+    full_name = f"{package}/{namespace}/{name}"
+    description = json.loads(_interface_file(type_name, ".json").read_text(encoding="utf-8"))
+    for entry in description.get("type_hashes", []):
+        if entry.get("type_name") == full_name:
+            return str(entry["hash_string"])
+    raise DefinitionNotFoundError(f"no type hash for {full_name!r} in its .json type description")
+
+
+# rmw/qos_string_conversions.h names (rmw_qos_*_policy_to_str); rosbag2 writes "unknown" for
+# UNKNOWN (rosbag2_storage qos.cpp, YAML::convert<rmw_qos_*_policy_t>::encode, version >= 9).
+_HISTORY_NAMES = {
+    QoSHistoryPolicy.SYSTEM_DEFAULT: "system_default",
+    QoSHistoryPolicy.KEEP_LAST: "keep_last",
+    QoSHistoryPolicy.KEEP_ALL: "keep_all",
+    QoSHistoryPolicy.UNKNOWN: "unknown",
+}
+_RELIABILITY_NAMES = {
+    QoSReliabilityPolicy.SYSTEM_DEFAULT: "system_default",
+    QoSReliabilityPolicy.RELIABLE: "reliable",
+    QoSReliabilityPolicy.BEST_EFFORT: "best_effort",
+    QoSReliabilityPolicy.UNKNOWN: "unknown",
+    QoSReliabilityPolicy.BEST_AVAILABLE: "best_available",
+}
+_DURABILITY_NAMES = {
+    QoSDurabilityPolicy.SYSTEM_DEFAULT: "system_default",
+    QoSDurabilityPolicy.TRANSIENT_LOCAL: "transient_local",
+    QoSDurabilityPolicy.VOLATILE: "volatile",
+    QoSDurabilityPolicy.UNKNOWN: "unknown",
+    QoSDurabilityPolicy.BEST_AVAILABLE: "best_available",
+}
+_LIVELINESS_NAMES = {
+    QoSLivelinessPolicy.SYSTEM_DEFAULT: "system_default",
+    QoSLivelinessPolicy.AUTOMATIC: "automatic",
+    QoSLivelinessPolicy.MANUAL_BY_TOPIC: "manual_by_topic",
+    QoSLivelinessPolicy.UNKNOWN: "unknown",
+    QoSLivelinessPolicy.BEST_AVAILABLE: "best_available",
+}
+
+
+def _rmw_time(duration: Any) -> Dict[str, int]:
+    """``rmw_time_t`` as rosbag2 writes it: ``{sec, nsec}`` of a duration in nanoseconds
+    (rclpy's ``Infinite`` is INT64_MAX ns = RMW_DURATION_INFINITE {9223372036, 854775807};
+    0 ns = RMW_DURATION_UNSPECIFIED)."""
+    nanoseconds = int(duration.nanoseconds)
+    return {"sec": nanoseconds // 1_000_000_000, "nsec": nanoseconds % 1_000_000_000}
+
+
+def _qos_profile_dict(qos: QoSProfile) -> Dict[str, Any]:
+    """One QoS profile as rosbag2 Jazzy encodes it (rosbag2_storage qos.cpp,
+    ``YAML::convert<rclcpp::QoS>::encode`` with version 9): keys in this order."""
+    return {
+        "history": _HISTORY_NAMES[QoSHistoryPolicy(qos.history)],
+        "depth": int(qos.depth),
+        "reliability": _RELIABILITY_NAMES[QoSReliabilityPolicy(qos.reliability)],
+        "durability": _DURABILITY_NAMES[QoSDurabilityPolicy(qos.durability)],
+        "deadline": _rmw_time(qos.deadline),
+        "lifespan": _rmw_time(qos.lifespan),
+        "liveliness": _LIVELINESS_NAMES[QoSLivelinessPolicy(qos.liveliness)],
+        "liveliness_lease_duration": _rmw_time(qos.liveliness_lease_duration),
+        "avoid_ros_namespace_conventions": bool(qos.avoid_ros_namespace_conventions),
+    }
+
+
+def _dump_yaml(data: Any) -> str:
+    # Block style with keys in insertion order, like yaml-cpp's YAML::Dump, and no trailing newline.
+    return yaml.safe_dump(data, sort_keys=False, default_flow_style=False,
+                          width=1 << 30).rstrip("\n")
+
+
+def offered_qos_profiles_yaml(profiles: Sequence[QoSProfile]) -> str:
+    """The ``offered_qos_profiles`` channel-metadata string of rosbag2 Jazzy
+    (``rosbag2_storage::serialize_rclcpp_qos_vector(profiles, 9)``): a YAML list with one map per
+    profile: ``history``, ``depth``, ``reliability``, ``durability``, ``deadline``, ``lifespan``,
+    ``liveliness``, ``liveliness_lease_duration``, ``avoid_ros_namespace_conventions``; policies
+    as rmw's lower-case names, durations as ``{sec, nsec}``."""
+    return _dump_yaml([_qos_profile_dict(profile) for profile in profiles])
+
+
+# --------------------------------------------------------------------------------------------
+# Recorder
+# --------------------------------------------------------------------------------------------
+
+class RecordingError(RuntimeError):
+    """Recording stopped because writing the file failed; ``__cause__`` is the ``OSError``."""
+
+    def __init__(self, message: str, path: Path, errno_: Optional[int]):
+        super().__init__(message)
+        self.path = path
+        self.errno = errno_
+
+
+class _FileSink:
+    """The output stream given to ``mcap.writer.Writer``: an unbuffered file descriptor.
+
+    Every ``write`` is written completely (``os.write`` until done) before returning, so whatever
+    the writer has emitted is in the kernel, i.e. survives a SIGKILL. ``committed`` is the file
+    position at the end of the last writer call that completed; :meth:`rollback` cuts the file back
+    there, so a failed (partial) write never leaves half a record at the end.
+    """
+
+    def __init__(self, fd: int):
+        self._fd = fd
+        self.position = 0
+        self.committed = 0
+
+    def write(self, data: Union[bytes, bytearray, memoryview]) -> int:
+        view = memoryview(data)
+        size = len(view)
+        offset = 0
+        while offset < size:
+            offset += os.write(self._fd, view[offset:])
+        self.position += size
+        return size
+
+    def tell(self) -> int:
+        return self.position
+
+    def flush(self) -> None:
+        """Nothing is buffered in user space."""
+
+    def commit(self) -> None:
+        self.committed = self.position
+
+    def rollback(self) -> None:
+        os.ftruncate(self._fd, self.committed)
+        self.position = self.committed
+
+    def fsync(self) -> None:
+        os.fsync(self._fd)
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            fd, self._fd = self._fd, -1
+            os.close(fd)
+
+
+class _Topic:
+    """Per-topic state: ``msg_class``/``sequence`` are used by the caller's thread, the rest by the
+    writer thread."""
+
+    __slots__ = ("name", "msg_class", "type_name", "qos", "sequence", "channel_id", "pending",
+                 "written")
+
+    def __init__(self, name: str, msg_class: type, type_name: str, qos: QoSProfile):
+        self.name = name
+        self.msg_class = msg_class
+        self.type_name = type_name
+        self.qos = qos
+        self.sequence = itertools.count(1)  # next() is atomic in CPython
+        self.channel_id = 0
+        self.pending = 0   # messages in the chunk being built
+        self.written = 0   # messages in chunks handed to the file
+
+
+_REGISTER = object()  # queue item (_REGISTER, _Topic)
+_METADATA = object()  # queue item (_METADATA, name, dict)
+
+
+class McapRecorder:
+    """Records ROS 2 messages to an MCAP file in the background; see the module docstring.
+
+    Use::
+
+        recorder = McapRecorder("runs/")                       # -> runs/ftrm_YYYYmmdd_HHMMSS.mcap
+        recorder.add_topic("/ftrm/tip", Vector3Stamped, qos)   # at set-up, once per topic
+        recorder.write("/ftrm/tip", msg, sim_time_ns)          # in the loop: never blocks
+        recorder.close()                                       # at shutdown: drains, finishes
+
+    Thread safety: :meth:`write` may be called from any thread (it is lock-free); it takes
+    ownership of ``msg``, which is serialised later on the writer thread, so do not modify a message
+    after passing it (build a new one per sample). :meth:`add_topic` and :meth:`write_metadata` are
+    cheap too (they validate and enqueue) but belong to set-up/shutdown code: they raise on bad
+    arguments. :meth:`close` is idempotent and also runs at interpreter exit.
+
+    :param path: file or folder, see :func:`resolve_output_path`; the file is created at once
+        (errors naming the path are raised here, in the caller's thread).
+    :param flush_period_s: the writer ends the current chunk and writes it at least this often,
+        which bounds the data a SIGKILL can lose (plus what is queued).
+    :param max_queue: messages waiting for the writer thread; beyond it, ``write`` drops.
+    :param chunk_size_bytes: a chunk is also ended when its uncompressed size exceeds this.
+    :param on_error: called once, on the writer thread, with the :class:`RecordingError` when
+        recording stops because of an I/O error (keep it short and thread-safe, e.g. a log call).
+    :param custom_data: ``custom_data`` of the rosbag2 bag metadata (string keys and values).
+    """
+
+    _POLL_PERIOD_S = 0.02      # the writer thread wakes up at least this often
+    _SLICE_ITEMS = 8           # queue items written between two GIL-releasing pauses
+    _SLICE_PAUSE_S = 0.0002    # see _drain
+
+    def __init__(self, path: PathLike, *, flush_period_s: float = 1.0, max_queue: int = 20_000,
+                 chunk_size_bytes: int = 1024 * 1024,
+                 on_error: Optional[Callable[[RecordingError], None]] = None,
+                 custom_data: Optional[Mapping[str, str]] = None):
+        if not flush_period_s > 0:
+            raise ValueError(f"flush_period_s must be > 0, got {flush_period_s!r}")
+        if max_queue < 1:
+            raise ValueError(f"max_queue must be >= 1, got {max_queue!r}")
+        self._custom_data = _string_dict(custom_data or {}, "custom_data")
+        self._path = resolve_output_path(path)
+        self._fd = _create_file(self._path)
+        self._sink = _FileSink(self._fd)
+        self._flush_period_s = float(flush_period_s)
+        self._max_queue = int(max_queue)
+        self._wake_threshold = max(1, self._max_queue // 2)
+        self._on_error = on_error
+        self._queue: "collections.deque[tuple]" = collections.deque()
+        self._topics: Dict[str, _Topic] = {}
+        self._accepting = True
+        self._closed = False
+        self._close_lock = threading.Lock()
+        self._drop_lock = threading.Lock()
+        self._dropped = 0
+        self._written = 0
+        self._pending = 0
+        self._log_time_min: Optional[int] = None
+        self._log_time_max: Optional[int] = None
+        self._error: Optional[RecordingError] = None
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._schema_ids: Dict[str, int] = {}
+        self._channel_topics: List[_Topic] = []
+        try:
+            self._writer = Writer(
+                self._sink, chunk_size=int(chunk_size_bytes), compression=CompressionType.ZSTD,
+                index_types=IndexType.ALL, repeat_channels=True, repeat_schemas=True,
+                use_chunking=True, use_statistics=True, use_summary_offsets=True,
+                enable_crcs=True, enable_data_crcs=True)
+            self._writer.start(profile=PROFILE, library=f"ftrm_ros.recording; {LIBRARY_IDENTIFIER}")
+            self._sink.commit()
+        except OSError as exc:
+            self._sink.close()
+            try:
+                os.unlink(self._path)  # created above, holds nothing useful
+            except OSError:
+                pass
+            raise OSError(exc.errno, f"cannot write MCAP header: {exc.strerror}",
+                          str(self._path)) from exc
+        self._next_flush = time.monotonic() + self._flush_period_s
+        self._thread = threading.Thread(target=self._run, name="ftrm-mcap-writer", daemon=True)
+        self._thread.start()
+        atexit.register(self.close)
+
+    # ---- caller API -------------------------------------------------------------------------
+
+    @property
+    def path(self) -> Path:
+        """The file being written."""
+        return self._path
+
+    @property
+    def messages_written(self) -> int:
+        """Messages in chunks already handed to the file (what a crash now would keep)."""
+        return self._written
+
+    @property
+    def messages_dropped(self) -> int:
+        """Messages passed to :meth:`write` that are not (and will not be) in the file: queue
+        full, recorder closed or failed, or lost in the chunk that failed to write."""
+        return self._dropped
+
+    @property
+    def messages_queued(self) -> int:
+        """Messages (and set-up items) waiting for the writer thread."""
+        return len(self._queue)
+
+    @property
+    def bytes_written(self) -> int:
+        """Size of the file so far [bytes]."""
+        return self._sink.position
+
+    @property
+    def error(self) -> Optional[RecordingError]:
+        """Why recording stopped early, or ``None``."""
+        return self._error
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def add_topic(self, topic: str, msg_class: type, qos: QoSProfile) -> None:
+        """Declare a topic before writing to it: its message class and the QoS profile its
+        publisher offers (recorded as ``offered_qos_profiles``, which ``ros2 bag play`` uses).
+
+        Resolves the schema text and type hash now, so an unknown type raises here
+        (:class:`DefinitionNotFoundError`); a duplicate topic raises :class:`ValueError`.
+        """
+        if self._closed:
+            raise RuntimeError(f"recorder for {self._path} is closed")
+        if not isinstance(topic, str) or not topic:
+            raise ValueError(f"topic must be a non-empty string, got {topic!r}")
+        if not isinstance(qos, QoSProfile):
+            raise TypeError(f"qos must be an rclpy.qos.QoSProfile, got {type(qos).__name__}")
+        if topic in self._topics:
+            raise ValueError(f"topic {topic!r} was already added")
+        type_name = message_type_name(msg_class)
+        message_definition(type_name)
+        type_description_hash(type_name)
+        offered_qos_profiles_yaml([qos])
+        state = _Topic(topic, msg_class, type_name, qos)
+        self._queue.append((_REGISTER, state))  # before the topic becomes writable: FIFO order
+        self._topics[topic] = state
+        self._wake.set()
+
+    def write(self, topic: str, msg: Any, log_time_ns: int) -> bool:
+        """Queue ``msg`` for ``topic`` with ``log_time`` = ``log_time_ns`` (simulation time [ns],
+        integer >= 0); returns whether it was queued (``False``: dropped and counted).
+
+        ``msg`` is a message of the topic's class or its CDR bytes (``serialize_message``), so
+        a caller that serialises once to publish can record the same bytes.
+
+        Never blocks and never does I/O. Raises only for programming errors: an unknown topic
+        (:class:`KeyError`), a message of another class (:class:`TypeError`), a bad time.
+
+        A log time of 0 is valid MCAP, but some ``rosbags`` versions skip every chunk whose
+        ``message_start_time`` is 0, i.e. the first ~``flush_period_s`` of a run whose clock
+        starts at 0: a simulation clock starting above 0 avoids that.
+        """
+        state = self._topics.get(topic)
+        if state is None:
+            raise KeyError(f"topic {topic!r} was not added with add_topic()")
+        if type(msg) is not state.msg_class and type(msg) is not bytes:
+            raise TypeError(f"topic {topic!r} records {state.type_name}, "
+                            f"got {type(msg).__module__}.{type(msg).__name__}")
+        log_time_ns = operator.index(log_time_ns)
+        if not 0 <= log_time_ns < 1 << 64:
+            raise ValueError(f"log_time_ns must be in [0, 2**64), got {log_time_ns}")
+        sequence = next(state.sequence) & 0xFFFFFFFF
+        queue = self._queue
+        if not self._accepting or len(queue) >= self._max_queue:
+            self._count_dropped(1)
+            return False
+        queue.append((state, msg, log_time_ns, time.time_ns(), sequence))
+        if len(queue) > self._wake_threshold:
+            self._wake.set()
+        return True
+
+    def write_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """Add an MCAP Metadata record ``name`` with string keys and values (e.g. the scenario's
+        parameters). Written soon by the writer thread, in order with the messages. The name
+        ``rosbag2`` is reserved for the bag metadata written at close."""
+        if self._closed:
+            raise RuntimeError(f"recorder for {self._path} is closed")
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"metadata name must be a non-empty string, got {name!r}")
+        if name == ROSBAG2_METADATA_NAME:
+            raise ValueError(f"metadata name {name!r} is reserved for the bag metadata")
+        self._queue.append((_METADATA, name, _string_dict(data, f"metadata {name!r}")))
+        self._wake.set()
+
+    def close(self) -> None:
+        """Stop accepting messages, write everything queued, the ``rosbag2`` metadata record and
+        the summary, ``fsync`` and close the file. Idempotent; blocks until the file is complete.
+        Does not raise for I/O errors: check :attr:`error` (the context manager raises it)."""
+        with self._close_lock:
+            if self._closed:
+                return
+            self._closed = True
+        self._accepting = False
+        self._stop.set()
+        self._wake.set()
+        if threading.current_thread() is not self._thread:
+            self._thread.join()
+            self._discard_queue()  # writes that raced with the final drain or a failure
+        atexit.unregister(self.close)
+
+    def __enter__(self) -> "McapRecorder":
+        return self
+
+    def __exit__(self, exc_type, exc, traceback) -> None:
+        self.close()
+        if exc_type is None and self._error is not None:
+            raise self._error
+
+    def __repr__(self) -> str:
+        state = "failed" if self._error else ("closed" if self._closed else "open")
+        return (f"<McapRecorder {str(self._path)!r} {state}: {self._written} written, "
+                f"{self._dropped} dropped, {self.bytes_written} bytes>")
+
+    # ---- writer thread ----------------------------------------------------------------------
+
+    def _count_dropped(self, count: int) -> None:
+        if count:
+            with self._drop_lock:
+                self._dropped += count
+
+    def _run(self) -> None:
+        try:
+            while True:
+                stopping = self._stop.is_set()
+                self._drain()
+                if time.monotonic() >= self._next_flush:
+                    self._flush()
+                if stopping:
+                    break
+                timeout = min(self._POLL_PERIOD_S, max(0.0, self._next_flush - time.monotonic()))
+                self._wake.wait(timeout)
+                self._wake.clear()
+            self._finish()
+        except Exception as exc:  # any failure stops recording; the caller's thread never sees it
+            self._fail(exc)
+
+    def _drain(self) -> None:
+        """Write everything queued, in slices of ``_SLICE_ITEMS`` with a ``_SLICE_PAUSE_S`` sleep
+        between slices, unless stopping or the queue is over half full (catching up).
+
+        The pause hands the GIL back: Python threads share one, and a thread that wakes up (the
+        real-time loop after its sleep) waits until the running thread releases it -- up to the
+        5 ms switch interval. Serialising one message takes ~20-30 us, so a slice holds the GIL
+        for ~0.2 ms; this caps the writer at ~15-20 k messages/s while yielding (the simulator
+        produces ~4 k/s), and the catch-up/close path runs at full speed.
+        """
+        queue = self._queue
+        handled = 0
+        while queue:
+            item = queue.popleft()
+            kind = item[0]
+            if kind is _REGISTER:
+                self._register(item[1])
+            elif kind is _METADATA:
+                self._flush()
+                self._writer.add_metadata(item[1], item[2])
+                self._sink.commit()
+            else:
+                self._add_message(item)
+            handled += 1
+            if handled % self._SLICE_ITEMS == 0:
+                if time.monotonic() >= self._next_flush:
+                    self._flush()  # keep the crash-loss bound under sustained load
+                if not self._stop.is_set() and len(queue) <= self._wake_threshold:
+                    time.sleep(self._SLICE_PAUSE_S)
+
+    def _register(self, state: _Topic) -> None:
+        self._flush()  # the chunk in progress holds no messages then, so nothing is written here
+        schema_id = self._schema_ids.get(state.type_name)
+        if schema_id is None:
+            schema_id = self._writer.register_schema(
+                name=state.type_name, encoding=SCHEMA_ENCODING,
+                data=message_definition(state.type_name).encode("utf-8"))
+            self._schema_ids[state.type_name] = schema_id
+        state.channel_id = self._writer.register_channel(
+            topic=state.name, message_encoding=MESSAGE_ENCODING, schema_id=schema_id,
+            metadata={
+                "offered_qos_profiles": offered_qos_profiles_yaml([state.qos]),
+                "topic_type_hash": type_description_hash(state.type_name),
+            })
+        self._channel_topics.append(state)
+        self._sink.commit()
+
+    def _add_message(self, item: tuple) -> None:
+        state, msg, log_time, publish_time, sequence = item
+        state.pending += 1  # counted first: if anything below fails, it is lost with the chunk
+        self._pending += 1
+        data = msg if type(msg) is bytes else serialize_message(msg)
+        sink = self._sink
+        self._writer.add_message(state.channel_id, log_time, data, publish_time, sequence)
+        if self._log_time_min is None or log_time < self._log_time_min:
+            self._log_time_min = log_time
+        if self._log_time_max is None or log_time > self._log_time_max:
+            self._log_time_max = log_time
+        if sink.position != sink.committed:  # the chunk reached chunk_size and was written
+            self._commit_chunk()
+
+    def _commit_chunk(self) -> None:
+        self._sink.commit()
+        for state in self._channel_topics:
+            state.written += state.pending
+            state.pending = 0
+        self._written += self._pending
+        self._pending = 0
+
+    def _flush(self) -> None:
+        self._writer.flush()  # ends the chunk in progress (public API, no private access)
+        self._commit_chunk()
+        self._next_flush = time.monotonic() + self._flush_period_s
+
+    def _finish(self) -> None:
+        self._flush()
+        self._writer.add_metadata(ROSBAG2_METADATA_NAME, {
+            "serialized_metadata": self._bag_metadata_yaml()})
+        self._sink.commit()
+        self._writer.finish()
+        self._sink.commit()
+        self._sink.fsync()
+        self._sink.close()
+
+    def _bag_metadata_yaml(self) -> str:
+        """rosbag2 ``BagMetadata`` as ``YAML::convert<rosbag2_storage::BagMetadata>::encode``
+        writes it (rosbag2_storage yaml.hpp, version 9), keys in that order."""
+        start = self._log_time_min or 0
+        duration = (self._log_time_max - start) if self._log_time_max is not None else 0
+        file_name = self._path.name
+        topics = [{
+            "topic_metadata": {
+                "name": state.name,
+                "type": state.type_name,
+                "serialization_format": MESSAGE_ENCODING,
+                "offered_qos_profiles": [_qos_profile_dict(state.qos)],
+                "type_description_hash": type_description_hash(state.type_name),
+            },
+            "message_count": state.written,
+        } for state in self._channel_topics]
+        return _dump_yaml({
+            "version": BAG_METADATA_VERSION,
+            "storage_identifier": STORAGE_IDENTIFIER,
+            "duration": {"nanoseconds": duration},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": self._written,
+            "topics_with_message_count": topics,
+            "compression_format": "",
+            "compression_mode": "",
+            "relative_file_paths": [file_name],
+            "files": [{
+                "path": file_name,
+                "starting_time": {"nanoseconds_since_epoch": start},
+                "duration": {"nanoseconds": duration},
+                "message_count": self._written,
+            }],
+            "custom_data": dict(self._custom_data),
+            "ros_distro": os.environ.get("ROS_DISTRO") or DEFAULT_ROS_DISTRO,
+        })
+
+    def _discard_queue(self) -> None:
+        """Empty the queue, counting the messages in it as dropped."""
+        queue = self._queue
+        lost = 0
+        while queue:
+            kind = queue.popleft()[0]
+            if kind is not _REGISTER and kind is not _METADATA:
+                lost += 1
+        self._count_dropped(lost)
+
+    def _fail(self, exc: BaseException) -> None:
+        self._accepting = False
+        self._count_dropped(self._pending)  # the chunk in progress is lost
+        self._pending = 0
+        self._discard_queue()
+        code = getattr(exc, "errno", None)
+        reason = (os.strerror(code) if isinstance(code, int) and code
+                  else f"{type(exc).__name__}: {exc}")
+        error = RecordingError(
+            f"recording to {self._path} stopped: {reason}; kept {self._written} messages "
+            f"({self._sink.committed} bytes), readable with a streaming MCAP reader",
+            self._path, code)
+        error.__cause__ = exc
+        self._error = error
+        try:
+            self._sink.rollback()
+        except OSError:
+            pass
+        try:
+            self._sink.close()
+        except OSError:
+            pass
+        if self._on_error is not None:
+            try:
+                self._on_error(error)
+            except Exception:  # a failing callback must not hide the recording error
+                pass
+
+
+def _string_dict(data: Mapping[str, str], what: str) -> Dict[str, str]:
+    result = dict(data)
+    for key, value in result.items():
+        if not isinstance(key, str) or not isinstance(value, str):
+            raise TypeError(f"{what}: keys and values must be str, got {key!r}: {value!r}")
+    return result
+
+
+def _create_file(path: Path) -> int:
+    """Create ``path`` for writing, failing if it exists (``O_EXCL``); errors name the path."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+    try:
+        return os.open(path, flags, 0o644)
+    except FileExistsError as exc:
+        raise FileExistsError(exc.errno, "refusing to overwrite existing file", str(path)) from exc
+    except PermissionError as exc:
+        raise PermissionError(exc.errno, "cannot create recording file", str(path)) from exc
+    except OSError as exc:
+        raise OSError(exc.errno, f"cannot create recording file: {exc.strerror}",
+                      str(path)) from exc
