@@ -34,9 +34,11 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, Parameter, ParameterDescriptor,
                                 ParameterEvent, ParameterType, ParameterValue, SetParametersResult)
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
@@ -119,6 +121,7 @@ class SimNode(Node):
             self.declare_parameter(spec.name, spec.default, _descriptor(spec))
         initial = {spec.name: self.get_parameter(spec.name).value for spec in SPECS}
         self.engine = Engine(initial)  # raises ParameterError for a bad params file: fail at start
+        self._dt_ns = int(round(self.engine.dt * 1e9))
         self.done = False
         self._queued_params: dict[str, Any] = {}
         self._queued_reset = False
@@ -155,6 +158,10 @@ class SimNode(Node):
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", STREAM_QOS)
         self.pub_marker = self.create_publisher(Marker, "beam/marker", STREAM_QOS)
         self.pub_clock = self.create_publisher(Clock, "/clock", STREAM_QOS)
+        self.topic_deflection = self.pub_deflection.topic_name
+        self.topic_position = self.pub_position.topic_name
+        self.topic_joints = self.pub_joints.topic_name
+        self.topic_modes = self.pub_modes.topic_name
         self.sub_setpoint = self.create_subscription(JointTrajectoryPoint, "stage/setpoint", self._on_setpoint,
                                                      INPUT_QOS)
         self.sub_trajectory = self.create_subscription(JointTrajectory, "stage/trajectory", self._on_trajectory,
@@ -189,8 +196,12 @@ class SimNode(Node):
         rec.write_metadata("ftrm_ros.parameters", {k: json.dumps(v) for k, v in self.engine.config.items()})
 
     def _record(self, topic: str, msg) -> None:
+        """Record a received or internal message at the current simulation time.
+
+        Log times are at least 1 ns: some rosbags versions skip chunks that start at 0.
+        """
         if self.recorder is not None:
-            self.recorder.write(topic, msg, self.now_ns)
+            self.recorder.write(topic, msg, max(self.now_ns, 1))
 
     def _record_parameters(self, new: dict | None = None, changed: dict | None = None) -> None:
         if self.recorder is None:
@@ -210,14 +221,15 @@ class SimNode(Node):
     # -- time -----------------------------------------------------------------------------------
     @property
     def dt_ns(self) -> int:
-        return int(round(self.engine.dt * 1e9))
+        return self._dt_ns
 
     @property
     def now_ns(self) -> int:
         """Simulation time of the current step [ns], continuous across resets."""
-        return self._time_offset_ns + self.engine.step_index * self.dt_ns
+        return self._time_offset_ns + self.engine.step_index * self._dt_ns
 
     def _anchor(self) -> None:
+        self._dt_ns = int(round(self.engine.dt * 1e9))
         self._anchor_wall = time.monotonic()
         self._anchor_step = self.engine.step_index
 
@@ -383,30 +395,47 @@ class SimNode(Node):
 
     # -- publishing -----------------------------------------------------------------------------
     def _publish(self, pub, topic: str, msg) -> None:
-        pub.publish(msg)
-        self._record(topic, msg)
+        """Publish; when recording, serialise once and hand the same CDR bytes to both."""
+        if self.recorder is None:
+            pub.publish(msg)
+        else:
+            data = serialize_message(msg)
+            pub.publish(data)
+            self.recorder.write(topic, data, max(self.now_ns, 1))
+
+    def _stream_messages(self):
+        """The high-rate messages, built once and refilled every publish (cheaper than new ones)."""
+        if getattr(self, "_streams", None) is None:
+            defl = Vector3Stamped()
+            defl.header.frame_id = "stage"
+            pos = PointStamped()
+            pos.header.frame_id = "world"
+            joints = JointState(name=["stage"])
+            self._streams = (defl, pos, joints, _multiarray(self.engine.state[:, 0], "mode"), Clock())
+        return self._streams
 
     def _publish_streams(self, now: int) -> None:
         eng = self.engine
-        t = stamp(now)
+        defl, pos, joints, modes, clock = self._stream_messages()
+        sec, nanosec = divmod(now, 1_000_000_000)
         w = eng.tip_deflection
         s, sd, _ = eng.stage()
-        defl = Vector3Stamped()
-        defl.header.stamp, defl.header.frame_id = t, "stage"
+        for header in (defl.header, pos.header, joints.header):
+            header.stamp.sec, header.stamp.nanosec = sec, nanosec
         defl.vector.y = w
-        self._publish(self.pub_deflection, self.pub_deflection.topic_name, defl)
-        pos = PointStamped()
-        pos.header.stamp, pos.header.frame_id = t, "world"
-        pos.point = Point(x=eng.modal.beam.length, y=s + w, z=0.0)
-        self._publish(self.pub_position, self.pub_position.topic_name, pos)
-        joints = JointState()
-        joints.header.stamp = t
-        joints.name = ["stage"]
+        self._publish(self.pub_deflection, self.topic_deflection, defl)
+        pos.point.x, pos.point.y = eng.modal.beam.length, s + w
+        self._publish(self.pub_position, self.topic_position, pos)
         joints.position, joints.velocity, joints.effort = [s], [sd], [eng.drive_force()]
-        self._publish(self.pub_joints, self.pub_joints.topic_name, joints)
-        self._publish(self.pub_modes, self.pub_modes.topic_name, _multiarray(eng.state[:, 0], "mode"))
+        self._publish(self.pub_joints, self.topic_joints, joints)
+        tips = eng.state[:, 0]
+        if modes.layout.dim[0].size != tips.size:
+            modes.layout.dim[0].size = modes.layout.dim[0].stride = int(tips.size)
+        modes.data = tips.tolist()
+        self._publish(self.pub_modes, self.topic_modes, modes)
         if eng.config["sim.publish_clock"]:
-            self._publish(self.pub_clock, self.pub_clock.topic_name, Clock(clock=t))
+            clock.clock.sec, clock.clock.nanosec = sec, nanosec
+            self._publish(self.pub_clock, "/clock", clock)
 
     def _publish_marker(self, now: int) -> None:
         eng = self.engine
@@ -506,7 +535,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         try:
             node = SimNode()
-        except ParameterError as err:
+        except (ParameterError, InvalidParameterValueException, InvalidParameterTypeException) as err:
             print(f"ftrm_sim: bad parameter: {err}", file=sys.stderr)
             return 2
         except OSError as err:

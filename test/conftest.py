@@ -1,4 +1,85 @@
-"""Shared test set-up: every ROS test runs on localhost discovery only."""
+"""Shared test set-up. Every ROS test runs in its own domain, with localhost discovery only."""
+import itertools
 import os
+import threading
+import time
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+import pytest
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+# Domain ids 1..200, spread by process id so that two test runs on one machine rarely meet.
+_domain_ids = itertools.count()
+
+
+def next_domain_id() -> int:
+    return 1 + (os.getpid() * 37 + next(_domain_ids)) % 200
+
+
+class RosHarness:
+    """A private rclpy context and domain, an executor thread, and helpers that wait on events."""
+
+    def __init__(self):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        self.domain_id = next_domain_id()
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=self.domain_id)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.nodes = []
+        self._stop = threading.Event()
+        self.error = None
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while not self._stop.is_set() and self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception as exc:  # noqa: BLE001 - shutdown races end the loop
+                if not self._stop.is_set():
+                    self.error = exc
+                return
+
+    def add(self, node):
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def probe(self, name="probe"):
+        from rclpy.node import Node
+        return self.add(Node(name, context=self.context))
+
+    def wait_for(self, predicate, timeout=10.0, event=None, what="condition"):
+        """Wait until predicate() is true, woken by ``event`` (set by callbacks) or every 20 ms."""
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if self.error is not None:
+                raise AssertionError(f"the executor thread failed: {self.error!r}") from self.error
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+            if event is not None:
+                event.wait(min(remaining, 0.02))
+                event.clear()
+            else:
+                time.sleep(0.02)
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(timeout=5)
+        for node in self.nodes:
+            close = getattr(node, "close", None)
+            if close:
+                close()
+            node.destroy_node()
+        self.executor.shutdown()
+        self.context.try_shutdown()
+
+
+@pytest.fixture
+def ros():
+    harness = RosHarness()
+    yield harness
+    harness.close()

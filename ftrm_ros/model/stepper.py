@@ -137,6 +137,10 @@ class ModalStepper:
         self.harmonic_gain = harmonic_gains(self.omega, self.zeta, self.participation, self.harmonics, self.dt)
         self._frequencies = np.array([h[1] for h in self.harmonics])
         self._phases = np.array([h[2] for h in self.harmonics])
+        # Component arrays for the one-step path (a handful of small numpy operations a step).
+        self._phi = [self.transition[:, i, j].copy() for i in range(2) for j in range(2)]
+        self._hs = self.harmonic_gain[:, :, :, 0].copy()  # (n, J, 2): gain on sin θ_j
+        self._hc = self.harmonic_gain[:, :, :, 1].copy()  # gain on cos θ_j
 
     @property
     def num_modes(self) -> int:
@@ -159,13 +163,17 @@ class ModalStepper:
         """Advance ``state`` (num_modes, 2) from ``time`` to ``time + dt``; returns the new state.
 
         ``profile_acc_now``/``_next`` are s̈0 at the two ends of the step (the harmonics are added
-        exactly, from ``time``).
+        exactly, from ``time``). The same map as ``run`` (see the module docstring).
         """
-        new = np.einsum("nij,nj->ni", self.transition, state)
-        new += self.g0 * profile_acc_now + self.g1 * profile_acc_next
+        eta, eta_dot = state[:, 0], state[:, 1]
+        p00, p01, p10, p11 = self._phi
+        new = np.empty_like(state)
+        forcing = self.g0 * profile_acc_now + self.g1 * profile_acc_next  # (n, 2)
         if self.harmonics:
-            d = self.harmonic_phase_terms(np.array([time]))[:, :, 0]  # (J, 2)
-            new += np.einsum("njab,jb->na", self.harmonic_gain, d)
+            theta = self._frequencies * time + self._phases
+            forcing = forcing + self._hs.transpose(0, 2, 1) @ np.sin(theta) + self._hc.transpose(0, 2, 1) @ np.cos(theta)
+        new[:, 0] = p00 * eta + p01 * eta_dot + forcing[:, 0]
+        new[:, 1] = p10 * eta + p11 * eta_dot + forcing[:, 1]
         return new
 
     def forcing_sequence(self, t: np.ndarray, profile_acc: np.ndarray,
