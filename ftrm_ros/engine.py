@@ -83,6 +83,10 @@ class Reference:
         rdd = (e00 * p0 + e10 * h * v0 + e01 * p1 + e11 * h * v1) / h**2
         return float(r), float(rd), float(rdd)
 
+    def shifted(self, offset: float) -> "Reference":
+        """The same reference with its times moved by ``offset`` [s]."""
+        return Reference(self.times + offset, self.positions, self.velocities, self.accelerations)
+
     def _v(self, k: int, before: bool) -> float:
         if self.velocities is None or before:
             return 0.0
@@ -153,6 +157,22 @@ def make_trajectory(t: float, joint_names: Sequence[str], times_from_start: Sequ
     pos = _finite_array("positions", pos, MAX_POSITION)
     vel_arr = _finite_array("velocities", vel, MAX_VELOCITY) if have_velocity else None
     return Reference(t + rel, pos, vel_arr, None)
+
+
+def reference_from_message(kind: str, msg: Any) -> Reference:
+    """A Reference starting at t = 0 from a JointTrajectoryPoint (``setpoint``) or a
+    JointTrajectory (``trajectory``) message (duck-typed: only its fields are read).
+
+    Raises InputError with the reason when the message cannot be used. The node and the
+    re-simulation both go through here, then shift the result to the step it is applied at.
+    """
+    if kind == "setpoint":
+        return make_setpoint(0.0, msg.positions, msg.velocities, msg.accelerations)
+    if kind == "trajectory":
+        rel = [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points]
+        return make_trajectory(0.0, msg.joint_names, rel, [p.positions for p in msg.points],
+                               [p.velocities for p in msg.points])
+    raise ValueError(f"unknown reference kind {kind!r}")
 
 
 class Engine:

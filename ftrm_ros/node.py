@@ -34,6 +34,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, Parameter, ParameterDescriptor,
                                 ParameterEvent, ParameterType, ParameterValue, SetParametersResult)
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -46,7 +47,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker
 
-from .engine import Engine, InputError, make_setpoint, make_trajectory
+from .engine import Engine, InputError, reference_from_message
 from .model.errors import ParameterError
 from .parameters import SPECS, SPEC_BY_NAME
 
@@ -237,9 +238,12 @@ class SimNode(Node):
         return max(1, int(round(1.0 / (self.engine.config["sim.publish_rate"] * self.engine.dt))))
 
     def _make_timer(self) -> None:
-        if self._timer is not None:
-            self.destroy_timer(self._timer)
+        """(Re)create the loop timer when its period (publish period, 1 ms to 20 ms) changes."""
         period = min(max(1.0 / self.engine.config["sim.publish_rate"], 1e-3), 0.02)
+        if self._timer is not None:
+            if abs(self._timer.timer_period_ns - period * 1e9) < 1:
+                return
+            self.destroy_timer(self._timer)
         self._timer = self.create_timer(period, self._on_timer)
 
     # -- callbacks ------------------------------------------------------------------------------
@@ -259,22 +263,19 @@ class SimNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_setpoint(self, msg: JointTrajectoryPoint) -> None:
-        try:
-            ref = make_setpoint(0.0, msg.positions, msg.velocities, msg.accelerations)
-        except InputError as err:
-            self._reject("stage/setpoint", err)
-            return
-        self._queued_reference = ("setpoint", msg, ref)
+        self._queue_reference("setpoint", msg)
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
+        self._queue_reference("trajectory", msg)
+
+    def _queue_reference(self, kind: str, msg) -> None:
+        """Validate now (reject with a reason), apply at the next step boundary (newest wins)."""
         try:
-            rel = [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points]
-            ref = make_trajectory(0.0, msg.joint_names, rel, [p.positions for p in msg.points],
-                                  [p.velocities for p in msg.points])
+            ref = reference_from_message(kind, msg)
         except InputError as err:
-            self._reject("stage/trajectory", err)
+            self._reject(f"stage/{kind}", err)
             return
-        self._queued_reference = ("trajectory", msg, ref)
+        self._queued_reference = (kind, msg, ref)
 
     def _reject(self, topic: str, err: Exception) -> None:
         self.rejected_inputs += 1
@@ -303,9 +304,14 @@ class SimNode(Node):
         return response
 
     # -- the loop -------------------------------------------------------------------------------
-    def _apply_boundary(self) -> None:
-        """Everything that takes effect between two steps, in the documented order."""
+    def _apply_boundary(self) -> bool:
+        """Everything that takes effect between two steps, in the documented order.
+
+        Returns True when the real-time anchor moved (reset, realtime_factor or publish rate
+        changed): the caller must recompute which steps are due.
+        """
         eng = self.engine
+        moved = False
         if self._queued_params:
             changes, self._queued_params = self._queued_params, {}
             try:
@@ -316,10 +322,11 @@ class SimNode(Node):
                 self._record_parameters(changed=changes)
                 if held:
                     self.get_logger().info(f"{held} take effect at the next reset")
-                if any(n in changes for n in ("sim.publish_rate",)):
+                if "sim.publish_rate" in changes:
                     self._make_timer()
-                if "sim.realtime_factor" in changes:
+                if "sim.realtime_factor" in changes or "sim.publish_rate" in changes:
                     self._anchor()
+                    moved = True
                 if any(n.startswith(("disturbance.", "stability.")) for n in changes):
                     self._publish_margins()
         if self._queued_reset:
@@ -332,15 +339,16 @@ class SimNode(Node):
             else:
                 self._time_offset_ns = before_ns
                 self._record(self.topic_events, String(data="reset"))
-                self._queued_reference = None
                 self._anchor()
                 self._make_timer()
                 self._publish_margins()
+                moved = True
         if self._queued_reference is not None:
             kind, msg, ref = self._queued_reference
             self._queued_reference = None
-            eng.set_reference(ref.__class__(ref.times + eng.time, ref.positions, ref.velocities, ref.accelerations))
+            eng.set_reference(ref.shifted(eng.time))
             self._record(self.topic_setpoint if kind == "setpoint" else self.topic_trajectory, msg)
+        return moved
 
     def _on_timer(self) -> None:
         if self.done:
@@ -362,18 +370,22 @@ class SimNode(Node):
                 self._anchor_wall = start - (due - self._anchor_step) * eng.dt / rtf
             elif behind > every:
                 self.overruns += 1
-            while eng.step_index < due and not self.done:
-                self._one_step(every)
+            while eng.step_index < due and not self.done and self.context.ok():
+                if not self._one_step(every):
+                    break
         else:
-            while time.monotonic() - start < FAST_BUDGET_S and not self.done:
-                self._one_step(every)
+            while time.monotonic() - start < FAST_BUDGET_S and not self.done and self.context.ok():
+                if not self._one_step(every):
+                    break
         self._rtf_window.append((time.monotonic(), self.now_ns))
         if len(self._rtf_window) > 200:
             del self._rtf_window[:100]
 
-    def _one_step(self, every: int) -> None:
+    def _one_step(self, every: int) -> bool:
+        """Apply what is due at this boundary, then one step; False (and no step) if re-anchored."""
         eng = self.engine
-        self._apply_boundary()
+        if self._apply_boundary():
+            return False
         eng.step()
         k = eng.step_index
         now = self.now_ns
@@ -388,6 +400,7 @@ class SimNode(Node):
         duration = eng.config["sim.duration"]
         if duration > 0 and now >= int(round(duration * 1e9)):
             self.done = True
+        return True
 
     def _due(self, now_ns: int, rate_hz: float) -> bool:
         period = int(round(1e9 / rate_hz))
@@ -544,6 +557,8 @@ def main(argv: list[str] | None = None) -> int:
         replay = node.engine.config["replay.input"]
         if replay:
             from .resim import resimulate_and_report
+            node.destroy_node()
+            node = None
             return resimulate_and_report(replay)
         if args.executor == "events":
             from rclpy.experimental import EventsExecutor
@@ -552,7 +567,12 @@ def main(argv: list[str] | None = None) -> int:
             executor = SingleThreadedExecutor()
         executor.add_node(node)
         while rclpy.ok() and not node.done:
-            executor.spin_once(timeout_sec=0.1)
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except RCLError:
+                if rclpy.ok():
+                    raise
+                break  # SIGINT/SIGTERM shut the context down in the middle of a callback
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -219,9 +219,10 @@ def test_reset_applies_pending_beam_values_and_pause_stops_time(ros):
     assert call(pause, SetBool.Request(data=True)).success
     ros.wait_for(lambda: sim.paused)
     frozen = sim.engine.step_index
-    count = len(tip.messages)
+    frozen_time = sim.now_ns * 1e-9
     assert call(pause, SetBool.Request(data=True)).success  # a second round trip: time did not move
-    assert sim.engine.step_index == frozen and len(tip.messages) <= count + 1
+    assert sim.engine.step_index == frozen
+    assert max(t_of(m.header.stamp) for m in tip.messages) <= frozen_time + 1e-9
     assert call(pause, SetBool.Request(data=False)).success
     ros.wait_for(lambda: sim.engine.step_index > frozen + 10, what="running again")
 

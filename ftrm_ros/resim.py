@@ -1,0 +1,156 @@
+"""Re-simulation: rebuild a recorded run from its MCAP file alone and check it to the bit.
+
+``ros2 run ftrm_ros sim --ros-args -p replay.input:=FILE.mcap`` (or ``resimulate(path)``) reads
+the file's parameter set at start, every applied parameter change, every ``reset`` and every
+applied setpoint/trajectory with the simulation time of the step boundary it took effect at
+(``log_time``), replays them into a fresh :class:`ftrm_ros.engine.Engine` in the node's order
+(parameters, reset, input, step; node.py's docstring), and compares the engine's tip deflection
+with every recorded ``tip/deflection`` message. It needs no ROS graph: messages are decoded with
+``rclpy.serialization.deserialize_message``, which does not need ``rclpy.init``.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mcap.reader import make_reader
+from rclpy.serialization import deserialize_message
+
+from .engine import Engine, reference_from_message
+
+_VALUE_FIELDS = {1: "bool_value", 2: "integer_value", 3: "double_value", 4: "string_value"}
+
+
+@dataclass
+class RecordedRun:
+    """What re-simulation needs from a recording."""
+
+    initial: dict = field(default_factory=dict)
+    changes: dict = field(default_factory=dict)    # node time [ns] -> {name: value}
+    resets: set = field(default_factory=set)       # node times [ns]
+    inputs: dict = field(default_factory=dict)     # node time [ns] -> (kind, msg)
+    tip: list = field(default_factory=list)        # (stamp ns, w) of tip/deflection
+    truncated: bool = False
+
+
+def _param_value(parameter) -> object:
+    return getattr(parameter.value, _VALUE_FIELDS[parameter.value.type])
+
+
+def _node_time(log_time: int) -> int:
+    """Records at node time 0 are logged at 1 ns (node.py ``_record``)."""
+    return 0 if log_time == 1 else log_time
+
+
+def read_run(path: str | Path) -> RecordedRun:
+    """Read the parameters, inputs and tip deflections of a recording (tolerates a cut tail)."""
+    from rcl_interfaces.msg import ParameterEvent
+    from std_msgs.msg import String
+    from geometry_msgs.msg import Vector3Stamped
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    run = RecordedRun()
+    kinds = {"rcl_interfaces/msg/ParameterEvent": ParameterEvent, "std_msgs/msg/String": String,
+             "geometry_msgs/msg/Vector3Stamped": Vector3Stamped,
+             "trajectory_msgs/msg/JointTrajectoryPoint": JointTrajectoryPoint,
+             "trajectory_msgs/msg/JointTrajectory": JointTrajectory}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        try:
+            for schema, channel, message in reader.iter_messages(log_time_order=False):
+                topic = channel.topic
+                cls = kinds.get(schema.name) if schema else None
+                if cls is None:
+                    continue
+                now = _node_time(message.log_time)
+                if topic == "/parameter_events":
+                    event = deserialize_message(message.data, cls)
+                    if event.new_parameters and not run.initial:
+                        run.initial = {p.name: _param_value(p) for p in event.new_parameters}
+                    if event.changed_parameters:
+                        run.changes.setdefault(now, {}).update(
+                            {p.name: _param_value(p) for p in event.changed_parameters})
+                elif topic.endswith("/events") and deserialize_message(message.data, cls).data == "reset":
+                    run.resets.add(now)
+                elif schema.name == "trajectory_msgs/msg/JointTrajectoryPoint" and topic.endswith("stage/setpoint"):
+                    run.inputs[now] = ("setpoint", deserialize_message(message.data, cls))
+                elif schema.name == "trajectory_msgs/msg/JointTrajectory" and topic.endswith("stage/trajectory"):
+                    run.inputs[now] = ("trajectory", deserialize_message(message.data, cls))
+                elif topic.endswith("tip/deflection"):
+                    msg = deserialize_message(message.data, cls)
+                    run.tip.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, msg.vector.y))
+        except Exception:  # noqa: BLE001 - a run killed mid-write ends in a partial record
+            run.truncated = True
+    if not run.initial:
+        raise ValueError(f"{path}: no parameter set recorded (not an ftrm_ros sim recording?)")
+    run.tip.sort()
+    return run
+
+
+@dataclass(frozen=True)
+class Comparison:
+    compared: int
+    max_difference: float
+    identical: bool
+    truncated: bool
+
+
+def resimulate(path: str | Path) -> Comparison:
+    """Re-run the recording and compare tip deflections bit for bit."""
+    run = read_run(path)
+    config = {k: v for k, v in run.initial.items() if k not in ("record.path", "replay.input")}
+    engine = Engine(config)
+    offset_ns = 0
+    dt_ns = int(round(engine.dt * 1e9))
+    if not run.tip:
+        return Comparison(0, 0.0, True, run.truncated)
+    end_ns = run.tip[-1][0]
+    recorded = defaultdict(list)
+    for stamp_ns, w in run.tip:
+        recorded[stamp_ns].append(w)
+    compared, worst, identical = 0, 0.0, True
+    now = 0
+    while now <= end_ns:
+        if now in run.changes:
+            engine.apply(run.changes[now])
+        if now in run.resets:
+            engine.reset()
+            offset_ns, dt_ns = now, int(round(engine.dt * 1e9))
+        if now in run.inputs:
+            kind, msg = run.inputs[now]
+            engine.set_reference(reference_from_message(kind, msg).shifted(engine.time))
+        engine.step()
+        now = offset_ns + engine.step_index * dt_ns
+        for w in recorded.get(now, ()):
+            compared += 1
+            diff = abs(engine.tip_deflection - w)
+            worst = max(worst, diff)
+            identical &= engine.tip_deflection == w
+    return Comparison(compared, worst, identical, run.truncated)
+
+
+def resimulate_and_report(path: str | Path) -> int:
+    """Print the check; exit code 0 when every recorded tip deflection is reproduced exactly."""
+    try:
+        result = resimulate(path)
+    except (OSError, ValueError) as err:
+        print(f"re-simulation failed: {err}", file=sys.stderr)
+        return 2
+    verdict = "bit-exact" if result.identical else "DIFFERENT"
+    print(f"re-simulated {path}: {result.compared} tip deflections compared, "
+          f"max |difference| = {result.max_difference:.3g} m ({verdict})"
+          + (" [file truncated: compared what was readable]" if result.truncated else ""))
+    return 0 if result.identical and result.compared > 0 else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="resim", description=__doc__.splitlines()[0])
+    parser.add_argument("file")
+    return resimulate_and_report(parser.parse_args(argv).file)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,80 @@
+"""Re-simulation reproduces a live, setpoint-driven real-time run from its MCAP file to the bit."""
+import threading
+
+from rclpy.parameter import Parameter
+
+from ftrm_ros.resim import read_run, resimulate
+
+
+def call(client, request):
+    assert client.wait_for_service(timeout_sec=10)
+    future = client.call_async(request)
+    done = threading.Event()
+    future.add_done_callback(lambda _: done.set())
+    assert done.wait(10)
+    return future.result()
+
+
+def test_live_run_with_setpoints_parameter_changes_and_reset_is_bit_exact(ros, tmp_path):
+    from rcl_interfaces.srv import SetParameters
+    from std_srvs.srv import Trigger
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    from builtin_interfaces.msg import Duration
+    from ftrm_ros.node import SimNode
+    path = tmp_path / "live.mcap"
+    sim = ros.add(SimNode(context=ros.context, parameter_overrides=[
+        Parameter("motion.profile", value="setpoint"), Parameter("sim.publish_rate", value=200.0),
+        Parameter("record.path", value=str(path))]))
+    probe = ros.probe()
+    pub = probe.create_publisher(JointTrajectoryPoint, "/stage/setpoint", 10)
+    traj = probe.create_publisher(JointTrajectory, "/stage/trajectory", 10)
+    ros.wait_for(lambda: pub.get_subscription_count() and traj.get_subscription_count(), what="subscribed")
+    for k in range(1, 6):  # a stream of setpoints arriving at wall-clock times
+        step = sim.engine.step_index
+        pub.publish(JointTrajectoryPoint(positions=[0.01 * k]))
+        ros.wait_for(lambda: sim.engine.step_index > step + 50, what="50 steps")
+    params = probe.create_client(SetParameters, "/ftrm_sim/set_parameters")
+    result = call(params, SetParameters.Request(parameters=[
+        Parameter("disturbance.frequency", value=40.0).to_parameter_msg(),
+        Parameter("beam.length", value=0.5).to_parameter_msg()]))
+    assert all(r.successful for r in result.results)
+    traj.publish(JointTrajectory(joint_names=["stage"], points=[
+        JointTrajectoryPoint(positions=[0.05], velocities=[0.0], time_from_start=Duration(sec=0)),
+        JointTrajectoryPoint(positions=[0.2], velocities=[0.0], time_from_start=Duration(nanosec=300_000_000))]))
+    step = sim.engine.step_index
+    ros.wait_for(lambda: sim.engine.step_index > step + 200, what="200 steps")
+    assert call(probe.create_client(Trigger, "/reset"), Trigger.Request()).success
+    ros.wait_for(lambda: sim.engine.modal.beam.length == 0.5, what="reset")
+    pub.publish(JointTrajectoryPoint(positions=[-0.02], velocities=[0.1]))
+    step = sim.engine.step_index
+    ros.wait_for(lambda: sim.engine.step_index > step + 200, what="200 more steps")
+    sim.close()
+
+    run = read_run(path)
+    assert len(run.inputs) >= 7 and len(run.changes) == 1 and len(run.resets) == 1, (sorted(run.inputs), run.resets, sorted(run.changes))
+    result = resimulate(path)
+    assert result.compared >= 150 and not result.truncated
+    assert result.identical, f"max difference {result.max_difference}"
+
+
+def test_resim_detects_a_different_model(tmp_path):
+    """The check can fail: a tampered parameter set gives a different run."""
+    import subprocess
+    from test_node_process import run_env, sim_executable
+    path = tmp_path / "run.mcap"
+    subprocess.run([str(sim_executable()), "--ros-args", "-p", "sim.duration:=0.5", "-p", "sim.realtime_factor:=0.0",
+                    "-p", f"record.path:={path}"], env=run_env(), check=True, capture_output=True, timeout=60)
+    assert resimulate(path).identical
+    import ftrm_ros.resim as resim
+    original = resim.read_run
+
+    def tampered(p):
+        run = original(p)
+        run.initial["beam.thickness"] = 0.00101
+        return run
+    resim.read_run = tampered
+    try:
+        result = resimulate(path)
+    finally:
+        resim.read_run = original
+    assert not result.identical and result.max_difference > 1e-6
