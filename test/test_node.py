@@ -106,7 +106,7 @@ def test_setpoint_following_and_trajectory(ros):
     joints = Collector(probe, JointState, "/joint_states")
     sim = start_sim(ros, **{"motion.profile": "setpoint", "disturbance.amplitude": 0.0, "sim.realtime_factor": 1.0, "sim.publish_rate": 200.0})
     pub = probe.create_publisher(JointTrajectoryPoint, "/stage/setpoint", 10)
-    ros.wait_for(lambda: pub.get_subscription_count() > 0, what="sim subscribed")
+    ros.wait_for(lambda: pub.get_subscription_count() and sim.count_publishers("/stage/setpoint"), what="matched")
     pub.publish(JointTrajectoryPoint(positions=[0.05]))
     ros.wait_for(lambda: joints.messages and abs(joints.messages[-1].position[0] - 0.05) < 1e-4,
                  event=joints.event, what="stage at 0.05 m")
@@ -114,7 +114,8 @@ def test_setpoint_following_and_trajectory(ros):
     accelerations = np.diff([m.velocity[0] for m in joints.messages]) / np.diff(stamps)
     assert np.abs(accelerations).max() <= 50.0 + 1e-6  # servo limit: no differentiation spikes
     traj_pub = probe.create_publisher(JointTrajectory, "/stage/trajectory", 10)
-    ros.wait_for(lambda: traj_pub.get_subscription_count() > 0, what="sim subscribed")
+    ros.wait_for(lambda: traj_pub.get_subscription_count() and sim.count_publishers("/stage/trajectory"),
+                 what="matched")
     traj = JointTrajectory(joint_names=["stage"])
     traj.points = [JointTrajectoryPoint(positions=[0.05], time_from_start=Duration(sec=0)),
                    JointTrajectoryPoint(positions=[0.15], time_from_start=Duration(sec=1))]
@@ -133,7 +134,8 @@ def test_bad_inputs_are_rejected_and_outputs_stay_finite(ros):
     sim = start_sim(ros, **{"motion.profile": "setpoint", "sim.realtime_factor": 1.0, "sim.publish_rate": 100.0})
     pub = probe.create_publisher(JointTrajectoryPoint, "/stage/setpoint", 10)
     traj_pub = probe.create_publisher(JointTrajectory, "/stage/trajectory", 10)
-    ros.wait_for(lambda: pub.get_subscription_count() > 0 and traj_pub.get_subscription_count() > 0)
+    ros.wait_for(lambda: pub.get_subscription_count() and traj_pub.get_subscription_count()
+                 and sim.count_publishers("/stage/setpoint") and sim.count_publishers("/stage/trajectory"))
     def rejected(publisher, msg):
         before = sim.rejected_inputs
         publisher.publish(msg)

@@ -28,7 +28,10 @@ def test_live_run_with_setpoints_parameter_changes_and_reset_is_bit_exact(ros, t
     probe = ros.probe()
     pub = probe.create_publisher(JointTrajectoryPoint, "/stage/setpoint", 10)
     traj = probe.create_publisher(JointTrajectory, "/stage/trajectory", 10)
-    ros.wait_for(lambda: pub.get_subscription_count() and traj.get_subscription_count(), what="subscribed")
+    # Matched from both sides, so that the first message is not lost to discovery.
+    ros.wait_for(lambda: pub.get_subscription_count() and traj.get_subscription_count()
+                 and sim.count_publishers("/stage/setpoint") and sim.count_publishers("/stage/trajectory"),
+                 what="matched")
     for k in range(1, 6):  # a stream of setpoints arriving at wall-clock times
         step = sim.engine.step_index
         pub.publish(JointTrajectoryPoint(positions=[0.01 * k]))
