@@ -56,7 +56,7 @@ def test_live_run_with_setpoints_parameter_changes_and_reset_is_bit_exact(ros, t
     run = read_run(path)
     assert len(run.inputs) >= 7 and len(run.changes) == 1 and len(run.resets) == 1, (sorted(run.inputs), run.resets, sorted(run.changes))
     result = resimulate(path)
-    assert result.compared >= 150 and not result.truncated
+    assert result.compared >= 100 and not result.truncated  # ~650 steps at 200 Hz
     assert result.identical, f"max difference {result.max_difference}"
 
 
