@@ -15,7 +15,7 @@ export PYTHONDONTWRITEBYTECODE := 1
 
 RUN_DIR ?= runs
 
-.PHONY: setup run test bench figures clean
+.PHONY: setup run test bench figures report clean
 
 setup: $(STAMP)
 
@@ -39,6 +39,16 @@ test: setup
 
 bench: setup
 	$(PY) bench/bench_core.py
+	$(PY) bench/bench_node.py
+	$(PY) bench/bench_recorder.py
+
+figures: setup
+	$(VENV)/lib/ftrm_ros/figures --out figures/
+
+# The report of RUN (default: the newest recording in $(RUN_DIR)/).
+RUN ?= $(lastword $(sort $(wildcard $(RUN_DIR)/*.mcap)))
+report: setup
+	$(VENV)/lib/ftrm_ros/report $(RUN) --out $(RUN_DIR)/report/
 
 clean:
 	rm -rf $(VENV) build install log .pytest_cache .hypothesis

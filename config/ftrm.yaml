@@ -8,7 +8,7 @@ ftrm_sim:
       length: 0.575          # L [m]
       width: 0.028           # b [m]
       thickness: 0.001       # h [m]
-      youngs_modulus: 197.0e9  # E [Pa]
+      youngs_modulus: 1.97e+11 # E [Pa] (YAML 1.1 needs the exponent sign)
       density: 7850.0        # rho [kg/m^3]
       tip_mass: 0.0          # M_t [kg], end-effector (the paper leaves it out)
       damping_ratio: 0.0     # zeta, modal, all modes (the paper has none)
@@ -21,6 +21,8 @@ ftrm_sim:
       phase: 0.0             # [rad]
     stage:
       mass: 1.0              # m_s, slider mass [kg] (for the drive force)
+      servo_bandwidth: 60.0  # [rad/s], stage servo for constant_velocity, hold and setpoint
+      max_acceleration: 50.0 # [m/s^2], servo acceleration limit
     motion:
       profile: constant_acceleration  # constant_acceleration | constant_velocity | hold | setpoint
       acceleration: 0.1      # a [m/s^2]
@@ -39,3 +41,5 @@ ftrm_sim:
       publish_clock: false
     record:
       path: ""               # MCAP file or folder; empty = off
+    replay:
+      input: ""              # MCAP file to re-simulate and check bit for bit; empty = off

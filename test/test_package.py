@@ -22,7 +22,35 @@ def test_default_params_file_is_ros2_params_format():
 
 def test_executables_are_where_ros2_run_looks():
     lib = Path(get_package_prefix("ftrm_ros")) / "lib" / "ftrm_ros"
-    for name in ["sim"]:
+    for name in ["sim", "replay", "report", "figures", "sweep"]:
         exe = lib / name
         assert exe.is_file(), exe
         assert os.access(exe, os.X_OK), exe
+
+
+def _flatten(tree, prefix=""):
+    out = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(_flatten(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def test_params_file_holds_exactly_the_declared_defaults():
+    from ftrm_ros.parameters import defaults
+    share = Path(get_package_share_directory("ftrm_ros"))
+    params = yaml.safe_load((share / "config" / "ftrm.yaml").read_text())["ftrm_sim"]["ros__parameters"]
+    assert _flatten(params) == defaults()
+
+
+def test_readme_documents_every_parameter_and_topic():
+    from ftrm_ros.parameters import SPECS
+    readme = (Path(__file__).parent.parent / "README.md").read_text()
+    for spec in SPECS:
+        assert f"`{spec.name}`" in readme, spec.name
+    for topic in ("tip/deflection", "tip/position", "joint_states", "modes", "stability/margins", "/diagnostics",
+                  "beam/marker", "/clock", "stage/setpoint", "stage/trajectory", "reset", "pause"):
+        assert f"`{topic}`" in readme, topic
