@@ -4,14 +4,16 @@ A thin rclpy layer over :class:`ftrm_ros.engine.Engine`: parameters (declared fr
 ``ftrm_ros.parameters``), topics, services, the real-time loop and the recording. README.md lists
 the interface; the physics is all in ``ftrm_ros.model``.
 
-Real-time loop. A wall timer fires every publish period (at most 1 kHz, at least 50 Hz). Each
-callback works out how many physics steps of the fixed dt grid are due (simulated time =
+Real-time loop. A dedicated physics thread wakes at the wall time of each publish step (at least
+every 20 ms), works out how many steps of the fixed dt grid are due (simulated time =
 realtime_factor × wall time since the last anchor) and runs them, publishing every message whose
-time has come on the simulation clock; so the run is deterministic whatever the timer jitter, and
-a late callback catches up instead of drifting. A callback that had to catch up more than one
-publish period counts as an overrun; if the loop ever falls more than 0.25 s behind, the anchor is
-moved (real time is lost, counted, and reported) rather than bursting. With realtime_factor 0 each
-callback runs as many steps as fit in 20 ms of wall time.
+time has come on the simulation clock; so the run is deterministic whatever the wake-up jitter,
+and a late wake-up catches up instead of drifting. One that had to catch up more than one publish
+period counts as an overrun; if the loop ever falls more than 0.25 s behind, the anchor is moved
+(real time is lost, counted, and reported) rather than bursting. With realtime_factor 0 it runs
+flat out. The rclpy executor (main thread) serves parameters, services and input topics; their
+callbacks only validate and queue, under a lock. This split was measured (BENCHMARKS.md): a
+1 kHz executor timer costs more CPU than the physics and publishing together.
 
 Step boundary order (also what re-simulation replays): queued parameter changes, then a queued
 ``reset``, then the newest setpoint/trajectory, then one physics step. Every stamped message
@@ -24,6 +26,7 @@ import argparse
 import json
 import math
 import sys
+import threading
 import time
 from typing import Any
 
@@ -34,7 +37,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, Parameter, ParameterDescriptor,
                                 ParameterEvent, ParameterType, ParameterValue, SetParametersResult)
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -124,11 +126,14 @@ class SimNode(Node):
         self.engine = Engine(initial)  # raises ParameterError for a bad params file: fail at start
         self._dt_ns = int(round(self.engine.dt * 1e9))
         self.done = False
+        # Queued by the executor's callbacks, taken by the physics thread at a step boundary.
+        self._queue_lock = threading.Lock()
         self._queued_params: dict[str, Any] = {}
         self._queued_reset = False
         self._queued_reference = None
         self._time_offset_ns = 0  # simulation time before the last reset
         self.paused = False
+        self._queued_pause: bool | None = None
         self.overruns = 0
         self.lost_real_time_s = 0.0
         self.rejected_inputs = 0
@@ -142,12 +147,13 @@ class SimNode(Node):
             self._register_recording()
             self._record_parameters(new=initial)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._last_margins_ns = -1
         self._anchor()
-        self._timer = None
-        self._make_timer()
         self._publish_margins()
         self.get_logger().info(self._banner())
+        self._stop = threading.Event()
+        self.loop_error: BaseException | None = None
+        self._loop = threading.Thread(target=self._run_loop, name="ftrm-physics", daemon=True)
+        self._loop.start()
 
     # -- set-up -------------------------------------------------------------------------------
     def _setup_interfaces(self) -> None:
@@ -237,15 +243,6 @@ class SimNode(Node):
     def _publish_every(self) -> int:
         return max(1, int(round(1.0 / (self.engine.config["sim.publish_rate"] * self.engine.dt))))
 
-    def _make_timer(self) -> None:
-        """(Re)create the loop timer when its period (publish period, 1 ms to 20 ms) changes."""
-        period = min(max(1.0 / self.engine.config["sim.publish_rate"], 1e-3), 0.02)
-        if self._timer is not None:
-            if abs(self._timer.timer_period_ns - period * 1e9) < 1:
-                return
-            self.destroy_timer(self._timer)
-        self._timer = self.create_timer(period, self._on_timer)
-
     # -- callbacks ------------------------------------------------------------------------------
     def _on_set_parameters(self, params: list) -> SetParametersResult:
         changes = {p.name: p.value for p in params}
@@ -255,11 +252,12 @@ class SimNode(Node):
                     raise ParameterError(name, changes[name], "is not a parameter of ftrm_sim")
                 if SPEC_BY_NAME[name].applies == "start":
                     raise ParameterError(name, changes[name], "is read only once at start-up")
-            self.engine.check({**self._queued_params, **changes})
+            with self._queue_lock:
+                self.engine.check({**self._queued_params, **changes})
+                self._queued_params.update(changes)
         except ParameterError as err:
             self.get_logger().warning(f"rejected parameters: {err}", throttle_duration_sec=1.0)
             return SetParametersResult(successful=False, reason=str(err))
-        self._queued_params.update(changes)
         return SetParametersResult(successful=True)
 
     def _on_setpoint(self, msg: JointTrajectoryPoint) -> None:
@@ -275,30 +273,29 @@ class SimNode(Node):
         except InputError as err:
             self._reject(f"stage/{kind}", err)
             return
-        self._queued_reference = (kind, msg, ref)
+        with self._queue_lock:
+            self._queued_reference = (kind, msg, ref)
 
     def _reject(self, topic: str, err: Exception) -> None:
         self.rejected_inputs += 1
         self.get_logger().warning(f"rejected {topic} message: {err}", throttle_duration_sec=1.0)
 
     def _on_reset(self, request, response):
-        try:
-            self.engine.check(self._queued_params)  # pending values must still build together
-        except ParameterError as err:
-            response.success, response.message = False, f"reset refused: {err}"
-            return response
-        self._queued_reset = True
-        if self.paused:
-            self._apply_boundary()
+        with self._queue_lock:
+            try:
+                self.engine.check(self._queued_params)  # pending values must still build together
+            except ParameterError as err:
+                response.success, response.message = False, f"reset refused: {err}"
+                return response
+            self._queued_reset = True
         response.success = True
         response.message = "reset at the next step boundary" + (
             f"; applying {sorted(self.engine.pending_reset)}" if self.engine.pending_reset else "")
         return response
 
     def _on_pause(self, request, response):
-        self.paused = bool(request.data)
-        if not self.paused:
-            self._anchor()
+        with self._queue_lock:
+            self._queued_pause = bool(request.data)
         response.success = True
         response.message = "paused" if self.paused else "running"
         return response
@@ -312,8 +309,16 @@ class SimNode(Node):
         """
         eng = self.engine
         moved = False
-        if self._queued_params:
+        with self._queue_lock:
             changes, self._queued_params = self._queued_params, {}
+            reset, self._queued_reset = self._queued_reset, False
+            reference, self._queued_reference = self._queued_reference, None
+            pause, self._queued_pause = self._queued_pause, None
+        if pause is not None and pause != self.paused:
+            self.paused = pause
+            self._anchor()
+            moved = True
+        if changes:
             try:
                 held = eng.apply(changes)
             except ParameterError as err:  # validated when set; defensive only
@@ -322,15 +327,12 @@ class SimNode(Node):
                 self._record_parameters(changed=changes)
                 if held:
                     self.get_logger().info(f"{held} take effect at the next reset")
-                if "sim.publish_rate" in changes:
-                    self._make_timer()
                 if "sim.realtime_factor" in changes or "sim.publish_rate" in changes:
                     self._anchor()
                     moved = True
                 if any(n.startswith(("disturbance.", "stability.")) for n in changes):
                     self._publish_margins()
-        if self._queued_reset:
-            self._queued_reset = False
+        if reset:
             before_ns = self.now_ns
             try:
                 eng.reset()
@@ -340,22 +342,38 @@ class SimNode(Node):
                 self._time_offset_ns = before_ns
                 self._record(self.topic_events, String(data="reset"))
                 self._anchor()
-                self._make_timer()
                 self._publish_margins()
                 moved = True
-        if self._queued_reference is not None:
-            kind, msg, ref = self._queued_reference
-            self._queued_reference = None
+        if reference is not None:
+            kind, msg, ref = reference
             eng.set_reference(ref.shifted(eng.time))
             self._record(self.topic_setpoint if kind == "setpoint" else self.topic_trajectory, msg)
         return moved
 
-    def _on_timer(self) -> None:
-        if self.done:
-            return
+    def _run_loop(self) -> None:
+        """The physics thread: step on the dt grid, sleep until the next publish time.
+
+        It runs beside the executor (which only handles parameters, services and inputs, and
+        queues them), so the 1 kHz loop pays no executor overhead. A failure stops the loop,
+        is logged, and ends the node (``done``) rather than leaving it running half-dead.
+        """
+        try:
+            while not self._stop.is_set() and not self.done and self.context.ok():
+                wait = self._tick()
+                if wait > 0:
+                    self._stop.wait(wait)
+        except BaseException as exc:  # noqa: BLE001 - reported, then the node ends
+            if self.context.ok() and not self._stop.is_set():
+                self.loop_error = exc
+                self.get_logger().error(f"physics loop stopped: {exc!r}")
+        finally:
+            self.done = True
+
+    def _tick(self) -> float:
+        """Run what is due now; return how long to sleep [s] before the next tick."""
         if self.paused:
-            self._apply_boundary()  # parameters and reset still apply while paused
-            return
+            self._apply_boundary()  # parameters, reset and resume still apply while paused
+            return 0.01
         eng = self.engine
         rtf = eng.config["sim.realtime_factor"]
         every = self._publish_every()
@@ -370,16 +388,22 @@ class SimNode(Node):
                 self._anchor_wall = start - (due - self._anchor_step) * eng.dt / rtf
             elif behind > every:
                 self.overruns += 1
-            while eng.step_index < due and not self.done and self.context.ok():
+            while eng.step_index < due and not self.done:
                 if not self._one_step(every):
                     break
         else:
-            while time.monotonic() - start < FAST_BUDGET_S and not self.done and self.context.ok():
+            while time.monotonic() - start < FAST_BUDGET_S and not self.done:
                 if not self._one_step(every):
                     break
         self._rtf_window.append((time.monotonic(), self.now_ns))
         if len(self._rtf_window) > 200:
             del self._rtf_window[:100]
+        if rtf <= 0:
+            return 0.0
+        # Wake at the wall time of the next publish step (or every 20 ms at low rates).
+        next_step = (eng.step_index // every + 1) * every
+        wake = self._anchor_wall + (next_step - self._anchor_step) * eng.dt / rtf
+        return min(max(wake - time.monotonic(), 0.0), 0.02)
 
     def _one_step(self, every: int) -> bool:
         """Apply what is due at this boundary, then one step; False (and no step) if re-anchored."""
@@ -515,9 +539,16 @@ class SimNode(Node):
 
     # -- shutdown -------------------------------------------------------------------------------
     def close(self) -> None:
-        """Close the recording (idempotent)."""
+        """Stop the physics thread and close the recording (idempotent)."""
+        self._stop.set()
+        if self._loop.is_alive() and threading.current_thread() is not self._loop:
+            self._loop.join(timeout=5)
         if self.recorder is not None:
             self.recorder.close()
+
+    def destroy_node(self):
+        self.close()
+        return super().destroy_node()
 
     def summary(self) -> str:
         eng = self.engine
@@ -567,12 +598,9 @@ def main(argv: list[str] | None = None) -> int:
             executor = SingleThreadedExecutor()
         executor.add_node(node)
         while rclpy.ok() and not node.done:
-            try:
-                executor.spin_once(timeout_sec=0.1)
-            except RCLError:
-                if rclpy.ok():
-                    raise
-                break  # SIGINT/SIGTERM shut the context down in the middle of a callback
+            executor.spin_once(timeout_sec=0.1)
+        if node.loop_error is not None:
+            return 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
