@@ -11,7 +11,6 @@ PREFIX := $(abspath $(VENV))
 export AMENT_PREFIX_PATH := $(PREFIX)$(if $(AMENT_PREFIX_PATH),:$(AMENT_PREFIX_PATH))
 # Never talk to other ROS graphs on this machine.
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
-export PYTHONDONTWRITEBYTECODE := 1
 
 RUN_DIR ?= runs
 

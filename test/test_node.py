@@ -235,3 +235,50 @@ def test_reset_applies_pending_beam_values_and_pause_stops_time(ros):
     assert stamp_after > 0  # the simulation clock keeps running across reset
     m = build_modal_model(BeamParams(length=0.5), ModelParams(num_modes=5))
     np.testing.assert_allclose(sim.engine.modal.omega, m.omega)
+
+
+def test_clock_diagnostics_marker_modes_and_joint_states(ros):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from visualization_msgs.msg import Marker
+    from ftrm_ros.model.motion import ConstantAcceleration, HarmonicDisturbance, StageMotion
+    from ftrm_ros.model.simulate import simulate
+    probe = ros.probe()
+    deep = QoSProfile(depth=1000)
+    clock = Collector(probe, Clock, "/clock", deep)
+    diags = Collector(probe, DiagnosticArray, "/diagnostics", deep)
+    marker = Collector(probe, Marker, "/beam/marker", deep)
+    modes = Collector(probe, Float64MultiArray, "/modes", deep)
+    joints = Collector(probe, JointState, "/joint_states", deep)
+    start_sim(ros, **{"sim.realtime_factor": 1.0, "sim.publish_rate": 50.0, "sim.publish_clock": True,
+                      "stage.mass": 2.0})
+    ros.wait_for(lambda: len(diags.messages) >= 2 and len(marker.messages) >= 20, timeout=20, what="diagnostics")
+    batch = simulate(StageMotion(ConstantAcceleration(0.1), HarmonicDisturbance(0.001, 15.0)), 3.0)
+    # /clock carries the simulation time of the published steps.
+    ticks = [t_of(c.clock) for c in clock.messages]
+    np.testing.assert_allclose(np.diff(ticks), 0.02, atol=1e-9)
+    # One status per mode plus the simulator; mode 1 is inside its band at 15 rad/s (ERROR).
+    status = diags.messages[-1].status
+    assert len(status) == 6
+    assert status[0].level == DiagnosticStatus.ERROR and status[1].level == DiagnosticStatus.OK
+    values = {kv.key: kv.value for kv in status[0].values}
+    assert float(values["omega_n [rad/s]"]) == pytest.approx(batch.model.omega[0], rel=1e-5)
+    sim_values = {kv.key: kv.value for kv in status[-1].values}
+    assert {"achieved_realtime_factor", "step_overruns", "large_deflection"} <= sim_values.keys()
+    # Marker: the deflected beam from the clamp (s) to the tip (s + w(L)), 21 points.
+    last = marker.messages[-1]
+    k = int(round(t_of(last.header.stamp) / 1e-3))
+    assert last.type == Marker.LINE_STRIP and len(last.points) == 21 and last.header.frame_id == "world"
+    assert last.points[0].y == pytest.approx(batch.stage_position[k], abs=1e-12)
+    assert last.points[-1].y == pytest.approx(batch.tip_position[k], abs=1e-12)
+    assert last.points[-1].x == pytest.approx(0.575)
+    # Modes sum to the tip deflection; joint effort is the drive force of the batch path.
+    m = modes.messages[-1]
+    assert m.layout.dim[0].label == "mode" and m.layout.dim[0].size == 5
+    j = joints.messages[-1]
+    k = int(round(t_of(j.header.stamp) / 1e-3))
+    assert j.position[0] == pytest.approx(batch.stage_position[k], abs=1e-12)
+    assert j.velocity[0] == pytest.approx(batch.stage_velocity[k], abs=1e-12)
+    assert j.effort[0] == pytest.approx(batch.drive_force(2.0)[k], rel=1e-9, abs=1e-12)

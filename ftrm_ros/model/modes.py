@@ -25,7 +25,6 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.polynomial.legendre import leggauss
-from scipy.optimize import brentq
 
 from .errors import ParameterError
 from .params import BeamParams, ModelParams
@@ -62,20 +61,26 @@ def wavenumbers(num_modes: int, mass_ratio: float = 0.0, inertia_ratio: float = 
     """The first ``num_modes`` roots λ_n = β_n L of the clamped-free frequency equation.
 
     Without tip mass: 1.875104, 4.694091, 7.854757, 10.995541, 14.137168, … A fine scan
-    brackets every sign change, then each root is polished with Brent's method.
+    brackets every sign change; all brackets are then bisected together (vectorised) down to
+    adjacent floating-point numbers, so each root is exact to rounding (no scipy.optimize import,
+    which would add a second to the node's start-up).
     """
-    roots: list[float] = []
     upper = (num_modes + 2) * np.pi
     grid = np.linspace(1e-6, upper, int(400 * (num_modes + 2)))
     values = frequency_function(grid, mass_ratio, inertia_ratio)
-    for k in np.nonzero(np.sign(values[:-1]) * np.sign(values[1:]) < 0)[0]:
-        roots.append(brentq(frequency_function, grid[k], grid[k + 1], args=(mass_ratio, inertia_ratio),
-                            xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200))
-        if len(roots) == num_modes:
-            break
-    if len(roots) < num_modes:  # pragma: no cover - the scan reaches past the n-th root
-        raise RuntimeError(f"found {len(roots)} of {num_modes} wavenumbers")
-    return np.asarray(roots)
+    brackets = np.nonzero(np.sign(values[:-1]) * np.sign(values[1:]) < 0)[0][:num_modes]
+    if brackets.size < num_modes:  # pragma: no cover - the scan reaches past the n-th root
+        raise RuntimeError(f"found {brackets.size} of {num_modes} wavenumbers")
+    lo, hi = grid[brackets].copy(), grid[brackets + 1].copy()
+    f_lo = values[brackets]
+    for _ in range(80):  # halves an interval of < 0.01 to below one ulp
+        mid = 0.5 * (lo + hi)
+        f_mid = frequency_function(mid, mass_ratio, inertia_ratio)
+        same = np.sign(f_mid) == np.sign(f_lo)
+        lo = np.where(same, mid, lo)
+        f_lo = np.where(same, f_mid, f_lo)
+        hi = np.where(same, hi, mid)
+    return 0.5 * (lo + hi)
 
 
 @dataclass(frozen=True)

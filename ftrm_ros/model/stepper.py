@@ -23,7 +23,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import expm
-from scipy.signal import lfilter
 
 from .errors import ParameterError, check_real
 
@@ -202,6 +201,8 @@ class ModalStepper:
         so ``lfilter([1], [1, a1, a2], e)`` runs it in C; the first two outputs come from exact
         steps and seed the filter's initial conditions.
         """
+        from scipy.signal import lfilter  # imported here: scipy.signal costs ~1 s of start-up
+
         t = np.asarray(t, dtype=float)
         nsteps = t.size
         f = self.forcing_sequence(t, profile_acc, profile_acc_end)  # (n, 2, N)
