@@ -255,7 +255,7 @@ def test_clock_diagnostics_marker_modes_and_joint_states(ros):
     start_sim(ros, **{"sim.realtime_factor": 1.0, "sim.publish_rate": 50.0, "sim.publish_clock": True,
                       "stage.mass": 2.0})
     ros.wait_for(lambda: len(diags.messages) >= 2 and len(marker.messages) >= 20, timeout=20, what="diagnostics")
-    batch = simulate(StageMotion(ConstantAcceleration(0.1), HarmonicDisturbance(0.001, 15.0)), 3.0)
+    batch = simulate(StageMotion(ConstantAcceleration(0.1), HarmonicDisturbance(0.001, 15.0)), 60.0)
     # /clock carries the simulation time of the published steps.
     ticks = [t_of(c.clock) for c in clock.messages]
     np.testing.assert_allclose(np.diff(ticks), 0.02, atol=1e-9)
