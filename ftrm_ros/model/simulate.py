@@ -15,6 +15,7 @@ from .errors import ParameterError, check_choice, check_real
 from .modes import ModalModel, build_modal_model
 from .motion import StageMotion
 from .params import BeamParams, ModelParams
+from .stability import LARGE_DEFLECTION_FRACTION
 from .stepper import ModalStepper
 
 #: How the paper's tip-only initial values are spread over the beam (PHYSICS.md).
@@ -83,6 +84,11 @@ class Trajectory:
     def tip_position(self) -> np.ndarray:
         """Absolute tip position y(L,t) = s + w(L) (Eq. 2) [m]."""
         return self.stage_position + self.tip_deflection
+
+    @property
+    def large_deflection(self) -> bool:
+        """True when |w(L)| ever exceeds 3 % of L: past linear beam theory (PHYSICS.md item 6)."""
+        return bool(np.abs(self.tip_deflection).max() > LARGE_DEFLECTION_FRACTION * self.model.beam.length)
 
     def shape(self, x: np.ndarray) -> np.ndarray:
         """Deflected shape w(x_i, t_k) at the points x [m], shape (len(x), N)."""

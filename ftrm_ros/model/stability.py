@@ -42,6 +42,8 @@ class ModeMargins:
     amplification: np.ndarray  # ε²/√((ω² − ε²)² + (2ζωε)²), the base-to-tip amplification / |p|
     predicted_amplitude: np.ndarray  # W_n [m]
     worst_harmonic: np.ndarray  # index of the harmonic that gives each mode's margin
+    per_harmonic_margin: np.ndarray  # (num_harmonics, num_modes): every harmonic's margin
+    per_harmonic_amplitude: np.ndarray  # (num_harmonics, num_modes): every harmonic's W_n [m]
 
     def status(self, tolerance: float) -> list[str]:
         """OK, WARN (W_n > half the allowable amplitude) or ERROR (inside the band) per mode."""
@@ -98,7 +100,9 @@ def margins(model: ModalModel, harmonics, criterion: str = "amplitude", toleranc
     predicted = np.nan_to_num(pick(stacked[4]), posinf=np.finfo(float).max)
     return ModeMargins(criterion=criterion, omega=model.omega.copy(), detuning=pick(stacked[0]),
                        half_width=pick(stacked[1]), margin=pick(stacked[2]), amplification=amplification,
-                       predicted_amplitude=predicted, worst_harmonic=worst)
+                       predicted_amplitude=predicted, worst_harmonic=worst,
+                       per_harmonic_margin=stacked[2],
+                       per_harmonic_amplitude=np.nan_to_num(stacked[4], posinf=np.finfo(float).max))
 
 
 def is_large_deflection(tip_deflection: float, length: float) -> bool:
