@@ -136,27 +136,21 @@ class ModalStepper:
         self.harmonic_gain = harmonic_gains(self.omega, self.zeta, self.participation, self.harmonics, self.dt)
         self._frequencies = np.array([h[1] for h in self.harmonics])
         self._phases = np.array([h[2] for h in self.harmonics])
-        # Component arrays for the one-step path (a handful of small numpy operations a step).
-        self._phi = [self.transition[:, i, j].copy() for i in range(2) for j in range(2)]
-        self._hs = self.harmonic_gain[:, :, :, 0].copy()  # (n, J, 2): gain on sin θ_j
-        self._hc = self.harmonic_gain[:, :, :, 1].copy()  # gain on cos θ_j
+        # The one-step path as one matrix-vector product on u = (x_k, s̈0_k, s̈0_{k+1}, sin θ_jk, cos θ_jk…):
+        # [blockdiag(Φ) | g0 | g1 | H].
+        n, jn = self.num_modes, len(self.harmonics)
+        matrix = np.zeros((2 * n, 2 * n + 2 + 2 * jn))
+        for i in range(n):
+            matrix[2 * i:2 * i + 2, 2 * i:2 * i + 2] = self.transition[i]
+        matrix[:, 2 * n] = self.g0.reshape(-1)
+        matrix[:, 2 * n + 1] = self.g1.reshape(-1)
+        if jn:
+            matrix[:, 2 * n + 2:] = self.harmonic_gain.transpose(0, 2, 1, 3).reshape(2 * n, 2 * jn)
+        self._step_matrix = matrix
 
     @property
     def num_modes(self) -> int:
         return self.omega.size
-
-    def harmonic_phase_terms(self, t: np.ndarray) -> np.ndarray:
-        """(sin θ_j, cos θ_j) at times t: shape (J, 2, len(t))."""
-        theta = self._frequencies[:, None] * np.asarray(t, dtype=float)[None, :] + self._phases[:, None]
-        return np.stack([np.sin(theta), np.cos(theta)], axis=1)
-
-    def disturbance_acceleration(self, t: np.ndarray) -> np.ndarray:
-        """Σ_j −γ_j ε_j² sin θ_j at times t (what the harmonics add to s̈)."""
-        t = np.asarray(t, dtype=float)
-        total = np.zeros_like(t)
-        for amplitude, frequency, phase in self.harmonics:
-            total -= amplitude * frequency**2 * np.sin(frequency * t + phase)
-        return total
 
     def step(self, state: np.ndarray, time: float, profile_acc_now: float, profile_acc_next: float) -> np.ndarray:
         """Advance ``state`` (num_modes, 2) from ``time`` to ``time + dt``; returns the new state.
@@ -164,69 +158,110 @@ class ModalStepper:
         ``profile_acc_now``/``_next`` are s̈0 at the two ends of the step (the harmonics are added
         exactly, from ``time``). The same map as ``run`` (see the module docstring).
         """
-        eta, eta_dot = state[:, 0], state[:, 1]
-        p00, p01, p10, p11 = self._phi
-        new = np.empty_like(state)
-        forcing = self.g0 * profile_acc_now + self.g1 * profile_acc_next  # (n, 2)
+        n2 = 2 * self.num_modes
+        u = np.empty(self._step_matrix.shape[1])
+        u[:n2] = np.ravel(state)
+        u[n2] = profile_acc_now
+        u[n2 + 1] = profile_acc_next
         if self.harmonics:
             theta = self._frequencies * time + self._phases
-            forcing = forcing + self._hs.transpose(0, 2, 1) @ np.sin(theta) + self._hc.transpose(0, 2, 1) @ np.cos(theta)
-        new[:, 0] = p00 * eta + p01 * eta_dot + forcing[:, 0]
-        new[:, 1] = p10 * eta + p11 * eta_dot + forcing[:, 1]
-        return new
+            u[n2 + 2::2] = np.sin(theta)
+            u[n2 + 3::2] = np.cos(theta)
+        return (self._step_matrix @ u).reshape(-1, 2)
 
     def forcing_sequence(self, t: np.ndarray, profile_acc: np.ndarray,
                          profile_acc_end: np.ndarray | None = None) -> np.ndarray:
-        """f_k (num_modes, 2, N): the input term of x_{k+1} = Φ x_k + f_k on the grid t.
+        """f_k (num_modes, 2, N−1): the input term of x_{k+1} = Φ x_k + f_k for the steps on t.
 
         ``profile_acc[k]`` is s̈0 at the start of step k (just after t_k) and ``profile_acc_end[k]``
         at its end (just before t_{k+1}); they differ only where s̈0 jumps on a grid point.
         """
-        profile_acc = np.asarray(profile_acc, dtype=float)
-        end = profile_acc if profile_acc_end is None else np.asarray(profile_acc_end, dtype=float)
-        f = self.g0[:, :, None] * profile_acc[None, None, :]
-        f[:, :, :-1] += self.g1[:, :, None] * end[None, None, 1:]
-        if self.harmonics:
-            d = self.harmonic_phase_terms(t)  # (J, 2, N)
-            f = f + np.einsum("njab,jbk->nak", self.harmonic_gain, d)
-        return f
+        t = np.asarray(t, dtype=float)
+        acc = np.asarray(profile_acc, dtype=float)
+        end = acc if profile_acc_end is None else np.asarray(profile_acc_end, dtype=float)
+        n = self.num_modes
+        return (self._step_matrix[:, 2 * n:] @ self._input_basis(t, acc, end)).reshape(n, 2, -1)
 
     def run(self, initial_state: np.ndarray, t: np.ndarray, profile_acc: np.ndarray,
             velocity: bool = True, profile_acc_end: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         """Whole trajectory on the uniform grid ``t`` (t[k] = t[0] + k dt): η (n, N) and η̇ (n, N).
 
-        Each mode is one second-order IIR filter: with Φ's characteristic polynomial
-        z² + a1 z + a2, the output obeys y_k + a1 y_{k−1} + a2 y_{k−2} = e_k with
-        e_k = f0_{k−1} − Φ11 f0_{k−2} + Φ01 f1_{k−2} for y = η (and the analogue for η̇),
-        so ``lfilter([1], [1, a1, a2], e)`` runs it in C; the first two outputs come from exact
-        steps and seed the filter's initial conditions.
+        The recurrence x_{k+1} = Φ x_k + f_k runs in C through ``scipy.signal.lfilter``:
+
+        - under-damped modes (ζ < 0.9), in the eigenbasis of A: with μ = ω(−ζ + i√(1−ζ²)) and the
+          eigenvector (1, μ), the complex coordinate z = (μ̄η − η̇)/(μ̄ − μ) obeys the first-order
+          recurrence z_{k+1} = e^{μ dt} z_k + w·f_k, w = (μ̄, −1)/(μ̄ − μ), and η = 2 Re z,
+          η̇ = 2 Re(μz). One complex pass gives both outputs, and the pole sits exactly on its
+          circle, so rounding does not grow with ω dt → 0 as it does for a real second-order
+          filter whose poles crowd z = 1;
+        - the others (ζ ≥ 0.9, where the eigenvectors merge) as a real second-order filter with
+          Φ's characteristic polynomial z² + a1 z + a2: y_k + a1 y_{k−1} + a2 y_{k−2} =
+          f_c,k−1 − Φ_oo f_c,k−2 + Φ_co f_o,k−2 (c the output component, o the other).
         """
         from scipy.signal import lfilter  # imported here: scipy.signal costs ~1 s of start-up
 
         t = np.asarray(t, dtype=float)
-        nsteps = t.size
-        f = self.forcing_sequence(t, profile_acc, profile_acc_end)  # (n, 2, N)
+        n, nsteps = self.num_modes, t.size
         x0 = np.asarray(initial_state, dtype=float)
-        phi = self.transition
-        a1 = -(phi[:, 0, 0] + phi[:, 1, 1])
-        a2 = phi[:, 0, 0] * phi[:, 1, 1] - phi[:, 0, 1] * phi[:, 1, 0]
-        # The first two states exactly, by the recurrence itself.
-        x1 = np.einsum("nij,nj->ni", phi, x0) + f[:, :, 0]
-        outputs = []
-        for component in ((0, 1) if velocity else (0,)):
+        eta = np.empty((n, nsteps))
+        eta[:, 0] = x0[:, 0]
+        eta_dot = np.empty((n, nsteps))
+        eta_dot[:, 0] = x0[:, 1]
+        if nsteps > 1:
+            acc = np.asarray(profile_acc, dtype=float)
+            end = acc if profile_acc_end is None else np.asarray(profile_acc_end, dtype=float)
+            v = self._input_basis(t, acc, end)  # (q, N−1): f_k = G v_k
+            under = self.zeta < 0.9
+            if under.any():
+                self._run_complex(np.flatnonzero(under), x0, v, eta, eta_dot, lfilter)
+            for i in np.flatnonzero(~under):
+                f = self._step_matrix[2 * i:2 * i + 2, 2 * n:] @ v  # (2, N−1)
+                self._run_real(i, x0[i], f, eta[i], eta_dot[i], lfilter)
+        return eta, (eta_dot if velocity else None)
+
+    def _input_basis(self, t: np.ndarray, acc: np.ndarray, end: np.ndarray) -> np.ndarray:
+        """v_k = (s̈0_k, s̈0end_{k+1}, sin θ_jk, cos θ_jk …) for the steps k = 0 … N−2, (q, N−1)."""
+        v = np.empty((self._step_matrix.shape[1] - 2 * self.num_modes, t.size - 1))
+        v[0] = acc[:-1]
+        v[1] = end[1:]
+        if self.harmonics:
+            theta = self._frequencies[:, None] * t[None, :-1] + self._phases[:, None]
+            np.sin(theta, out=v[2::2])
+            np.cos(theta, out=v[3::2])
+        return v
+
+    def _run_complex(self, modes: np.ndarray, x0: np.ndarray, v: np.ndarray, eta: np.ndarray,
+                     eta_dot: np.ndarray, lfilter) -> None:
+        """η, η̇ of the under-damped ``modes``, each from one first-order complex filter (``run``)."""
+        n = self.num_modes
+        omega, zeta = self.omega[modes], self.zeta[modes]
+        mu = omega * (-zeta + 1j * np.sqrt(1.0 - zeta * zeta))
+        mub = mu.conjugate()
+        poles = np.exp(mu * self.dt)
+        gain = self._step_matrix[:, 2 * n:].reshape(n, 2, -1)[modes]  # G (m, 2, q)
+        # w·f_k = w·G v_k for all modes and steps in one product, w = (μ̄, −1)/(μ̄ − μ).
+        weights = (mub[:, None] * gain[:, 0] - gain[:, 1]) / (mub - mu)[:, None]
+        drive = np.empty((modes.size, v.shape[1]), dtype=complex)
+        drive.real = weights.real @ v  # two real products: numpy's complex @ real is ~25× slower
+        drive.imag = weights.imag @ v
+        z0 = (mub * x0[modes, 0] - x0[modes, 1]) / (mub - mu)
+        for row, i in enumerate(modes):
+            z, _ = lfilter([1.0], [1.0, -poles[row]], drive[row], zi=[poles[row] * z0[row]])  # z_1 … z_{N−1}
+            eta[i, 1:] = 2.0 * z.real
+            eta_dot[i, 1:] = 2.0 * (mu[row].real * z.real - mu[row].imag * z.imag)
+
+    def _run_real(self, i: int, x0: np.ndarray, f: np.ndarray, eta: np.ndarray, eta_dot: np.ndarray,
+                  lfilter) -> None:
+        """η, η̇ of mode i from two real second-order filters (see ``run``)."""
+        phi = self.transition[i]
+        a1 = -(phi[0, 0] + phi[1, 1])
+        a2 = phi[0, 0] * phi[1, 1] - phi[0, 1] * phi[1, 0]
+        x1 = phi @ x0 + f[:, 0]
+        for component, y in ((0, eta), (1, eta_dot)):
             other = 1 - component
-            y = np.empty((self.num_modes, nsteps))
-            y[:, 0] = x0[:, component]
-            if nsteps > 1:
-                y[:, 1] = x1[:, component]
-            if nsteps > 2:
-                # e_k for k >= 2: f_c,k−1 − Φ_oo f_c,k−2 + Φ_co f_o,k−2 (c = component, o = other).
-                e = (f[:, component, 1:-1] - phi[:, other, other, None] * f[:, component, :-2]
-                     + phi[:, component, other, None] * f[:, other, :-2])
-                for i in range(self.num_modes):
-                    den = [1.0, a1[i], a2[i]]
-                    # Transposed direct form II state after y_0, y_1 (so y_2 = e_2 − a1 y_1 − a2 y_0).
-                    zi = [-a1[i] * y[i, 1] - a2[i] * y[i, 0], -a2[i] * y[i, 1]]
-                    y[i, 2:], _ = lfilter([1.0], den, e[i], zi=zi)
-            outputs.append(y)
-        return outputs[0], (outputs[1] if velocity else None)
+            y[1] = x1[component]
+            if y.size > 2:
+                e = f[component, 1:] - phi[other, other] * f[component, :-1] + phi[component, other] * f[other, :-1]
+                # Transposed direct form II state after y_0, y_1 (so y_2 = e_2 − a1 y_1 − a2 y_0).
+                zi = [-a1 * y[1] - a2 * y[0], -a2 * y[1]]
+                y[2:], _ = lfilter([1.0], [1.0, a1, a2], e, zi=zi)
