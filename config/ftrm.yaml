@@ -32,7 +32,7 @@ ftrm_sim:
       tip_velocity: 0.001    # dw/dt(L,0) [m/s], likewise
     stability:
       criterion: amplitude   # amplitude | paper_eq30
-      tolerance: 0.001       # W*, allowable stationary tip amplitude [m]
+      tolerance: 0.005       # W*, allowable stationary tip amplitude [m] (~1 % of L)
     sim:
       dt: 0.001              # physics step [s]
       publish_rate: 1000.0   # [Hz]

@@ -100,7 +100,7 @@ SPECS: tuple[ParamSpec, ...] = (
               -100.0, 100.0, applies="reset"),
     ParamSpec("stability.criterion", "amplitude", "Margin criterion: amplitude (sound) or paper_eq30 (Eq. 30)",
               choices=CRITERIA),
-    ParamSpec("stability.tolerance", 0.001, "Allowable stationary tip amplitude W*", "m", 1e-9, 10.0),
+    ParamSpec("stability.tolerance", 0.005, "Allowable stationary tip amplitude W*", "m", 1e-9, 10.0),
     ParamSpec("sim.dt", 0.001, "Physics step", "s", 1e-5, 0.01, applies="reset"),
     ParamSpec("sim.publish_rate", 1000.0, "Rate of the high-rate topics (on the simulation clock)", "Hz",
               0.1, 10000.0),

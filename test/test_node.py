@@ -176,15 +176,20 @@ def test_live_parameter_change_and_atomic_rejection(ros):
     sim = start_sim(ros, **{"sim.realtime_factor": 1.0, "sim.publish_rate": 100.0})
     ros.wait_for(lambda: margins.messages, event=margins.event, what="latched margins")
     omega1 = sim.engine.modal.omega[0]
-    assert margins.messages[-1].data[0] < 0  # 15 rad/s is inside mode 1's band for W* = 1 mm
+    assert margins.messages[-1].data[0] < 0  # 15 rad/s is inside mode 1's band for W* = 5 mm
     assert margins.messages[-1].layout.dim[0].label == "mode"
 
     result = set_params(probe, {"disturbance.frequency": 60.0})
     assert result.successful, result.reason
     ros.wait_for(lambda: sim.engine.config["disturbance.frequency"] == 60.0, what="applied at a step")
     ros.wait_for(lambda: margins.messages[-1].data[0] > 0, event=margins.event, what="margins updated")
-    # Outside the band now: |60 − ω_1| minus the band half-width.
-    assert margins.messages[-1].data[0] == pytest.approx(60.0 - omega1 - sim.engine.margins.half_width[0])
+    # Outside the band now: the distance from 60 rad/s to the band's upper edge, where the
+    # stationary amplitude of mode 1 falls to W* = 5 mm (root of the closed form).
+    from scipy.optimize import brentq
+    from ftrm_ros.model.closed_form import stationary_amplitude
+    p1 = sim.engine.modal.tip_participation[0]
+    upper = brentq(lambda e: stationary_amplitude(omega1, 0.0, p1, 0.001, e) - 0.005, omega1, 60.0)
+    assert margins.messages[-1].data[0] == pytest.approx(60.0 - upper, rel=1e-9)
 
     before = dict(sim.engine.config)
     mixed = set_params(probe, {"disturbance.frequency": 20.0, "disturbance.amplitude": -1.0})

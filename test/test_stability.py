@@ -8,7 +8,7 @@ from ftrm_ros.model.modes import build_modal_model
 from ftrm_ros.model.motion import ConstantAcceleration, FourierDisturbance, HarmonicDisturbance, StageMotion
 from ftrm_ros.model.params import BeamParams, Damping, ModelParams
 from ftrm_ros.model.simulate import InitialConditions, simulate
-from ftrm_ros.model.stability import margins
+from ftrm_ros.model.stability import band_half_width, margins
 
 BETA_L = [1.875104069, 4.694091133, 7.854757438]
 
@@ -17,29 +17,51 @@ def model(zeta=0.0, forcing="corrected"):
     return build_modal_model(BeamParams(), ModelParams(num_modes=3, forcing=forcing, damping=Damping(zeta)))
 
 
-@pytest.mark.parametrize("zeta", [0.0, 0.002])
-def test_band_edges_where_the_exact_amplitude_reaches_the_tolerance(zeta):
-    m = model(zeta)
-    gamma, tol = 1e-5, 1e-3  # a narrow band, where the small-detuning half-width is accurate
-    result = margins(m, [(gamma, m.omega[0], 0.0)], tolerance=tol)
-    half = result.half_width[0]
-    assert half > 0
-
+def exact_edges(m, mode, gamma, tol):
+    """Where the stationary amplitude crosses W*, by root finding on the closed form."""
     def excess(eps):
-        return stationary_amplitude(m.omega[0], m.zeta[0], m.tip_participation[0], gamma, eps) - tol
-    upper = brentq(excess, m.omega[0], m.omega[0] + 5.0)
-    lower = brentq(excess, m.omega[0] - 5.0, m.omega[0])
-    assert 0.5 * (upper - lower) == pytest.approx(half, rel=2e-2)
-    inside = margins(m, [(gamma, m.omega[0] + 0.5 * half, 0.0)], tolerance=tol)
-    outside = margins(m, [(gamma, m.omega[0] + 1.5 * half, 0.0)], tolerance=tol)
-    assert inside.margin[0] == pytest.approx(-0.5 * half) and outside.margin[0] == pytest.approx(0.5 * half)
-    assert inside.status(tol)[0] == "ERROR" and outside.status(tol)[0] in ("OK", "WARN")
+        return stationary_amplitude(m.omega[mode], m.zeta[mode], m.tip_participation[mode], gamma, eps) - tol
+    peak = m.omega[mode]
+    return brentq(excess, 1e-6, peak), brentq(excess, peak, 50 * peak)
+
+
+@pytest.mark.parametrize("zeta,gamma", [(0.0, 1e-5), (0.002, 1e-5), (0.0, 3e-4), (0.02, 3e-4)])
+def test_margin_is_the_signed_distance_to_the_exact_band_edges(zeta, gamma):
+    m = model(zeta)
+    tol = 1e-3
+    lo, hi = exact_edges(m, 0, gamma, tol)
+    result = margins(m, [(gamma, m.omega[0], 0.0)], tolerance=tol)
+    assert result.half_width[0] == pytest.approx(0.5 * (hi - lo), rel=1e-9)
+    if gamma == 1e-5 and zeta == 0.0:  # narrow band: PHYSICS.md's small-detuning half-width holds
+        assert result.half_width[0] == pytest.approx(band_half_width(m, gamma, tol)[0], rel=1e-3)
+    for eps, expected in ((0.5 * (lo + hi), -min(0.5 * (hi - lo), 0.5 * (hi - lo))), (hi + 0.3, 0.3),
+                          (lo - 0.2, 0.2), (lo + 0.01 * (hi - lo), -0.01 * (hi - lo))):
+        got = margins(m, [(gamma, eps, 0.0)], tolerance=tol)
+        assert got.margin[0] == pytest.approx(expected, rel=1e-7, abs=1e-9)
+        assert (got.status(tol)[0] == "ERROR") == (expected < 0)
+
+
+def test_paper_case_disturbance_at_5_rad_s_is_outside_the_band():
+    """With γ = W* = 1 mm the small-detuning formula would call ε = 5 rad/s 'inside'."""
+    m = model(0.0)
+    result = margins(m, [(0.001, 5.0, 0.0)], tolerance=0.001)
+    assert result.predicted_amplitude[0] < 0.25e-3
+    assert result.margin[0] > 0
+    assert band_half_width(m, 0.001, 0.001)[0] > abs(5.0 - m.omega[0])  # the approximation's verdict
+
+
+def test_band_without_upper_edge_when_mode_participation_exceeds_tolerance():
+    m = model(0.0)
+    gamma = 0.002  # |p_1| γ = 3.1 mm > W* = 1 mm: shaking far above ω_1 still moves mode 1 by 3.1 mm
+    result = margins(m, [(gamma, 500.0, 0.0)], tolerance=0.001)
+    assert result.margin[0] < 0
+    assert stationary_amplitude(m.omega[0], 0.0, m.tip_participation[0], gamma, 500.0) > 0.001
 
 
 def test_enough_damping_closes_the_band():
     m = model(0.2)
     result = margins(m, [(1e-5, m.omega[0], 0.0)], tolerance=1e-3)
-    assert result.half_width[0] == 0.0 and result.margin[0] == 0.0
+    assert result.half_width[0] == 0.0 and result.margin[0] == 0.0  # |ε − ω_1| with no band
     assert result.predicted_amplitude[0] < 1e-3
 
 
@@ -55,7 +77,7 @@ def test_paper_eq30_as_printed():
 
 def test_fourier_worst_harmonic_and_per_harmonic_figures():
     m = model(0.01)
-    harmonics = [(0.001, 5.0, 0.0), (0.0005, m.omega[0] - 0.1, 0.0), (0.001, 200.0, 0.0)]
+    harmonics = [(0.0005, 5.0, 0.0), (0.0005, m.omega[0] - 0.1, 0.0), (0.0005, 200.0, 0.0)]
     result = margins(m, harmonics, tolerance=1e-3)
     assert result.worst_harmonic[0] == 1 and result.margin[0] < 0
     assert result.per_harmonic_margin.shape == (3, 3)

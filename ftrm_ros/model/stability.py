@@ -4,9 +4,17 @@ Two criteria, both per mode n and per disturbance harmonic (γ, ε):
 
 ``amplitude`` (default, physically sound): the stationary disturbance-induced tip amplitude
     W_n = |p_n| γ ε² / √((ω_n² − ε²)² + (2ζ_n ω_n ε)²)
-exceeds an allowable amplitude W* inside a resonance band around ω_n of half-width
-    σ*_n = √((|p_n| ω_n γ / (2W*))² − (ζ_n ω_n)²)     (0 where the root is imaginary: no band),
-and the margin is |ε − ω_n| − σ*_n [rad/s]: positive outside the band, negative inside.
+exceeds an allowable amplitude W* inside a resonance band [ε_lo, ε_hi] around ω_n. PHYSICS.md
+gives its small-detuning half-width σ*_n ≈ √((|p_n| ω_n γ / (2W*))² − (ζ_n ω_n)²) (no band where
+that is imaginary) and margin_n = |ε − ω_n| − σ*_n. That approximation needs σ*_n ≪ ω_n; at the
+paper's own numbers (γ = W* = 1 mm) σ*_1 = 12 rad/s against ω_1 = 15.4 rad/s, and it would put
+ε = 5 rad/s, whose stationary amplitude is 0.19 mm, inside the band. So the edges are solved
+exactly instead: W_n(ε) = W* is a quadratic in E = ε²,
+    (W*² − p²γ²) E² + W*² ω² (4ζ² − 2) E + W*² ω⁴ = 0,
+whose roots bound the band (above |p_n|γ ≥ W* the band has no upper edge: high-frequency shaking
+moves mode n by |p_n|γ). The margin is the signed distance to the nearest edge [rad/s]: positive
+outside, negative inside, and |ε − ω_n| where there is no band. For a narrow band it equals
+PHYSICS.md's |ε − ω_n| − σ*_n to first order; ``half_width`` reports (ε_hi − ε_lo)/2.
 
 ``paper_eq30`` (the paper's Eq. 30 as printed, in SI with ω_n the natural frequency):
     σ_n = ±¼ (m_n/ρA) |ω_n| γ,  m_n/ρA = ∫φ_n^paper dx = 2/β_n [m],
@@ -59,10 +67,38 @@ class ModeMargins:
 
 
 def band_half_width(model: ModalModel, amplitude: float, tolerance: float) -> np.ndarray:
-    """σ*_n of the ``amplitude`` criterion for one disturbance amplitude γ [rad/s]."""
+    """PHYSICS.md's small-detuning σ*_n of the ``amplitude`` criterion [rad/s] (narrow bands only)."""
     p = np.abs(model.tip_participation)
     raw = (p * model.omega * amplitude / (2.0 * tolerance)) ** 2 - (model.zeta * model.omega) ** 2
     return np.sqrt(np.maximum(raw, 0.0))
+
+
+def band_edges(model: ModalModel, amplitude: float, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact (ε_lo, ε_hi) per mode where W_n = W* [rad/s]; NaN where there is no band, ε_hi = inf
+    where the band has no upper edge."""
+    p = np.abs(model.tip_participation)
+    w2 = tolerance**2
+    om2 = model.omega**2
+    a = w2 - (p * amplitude) ** 2
+    b = w2 * om2 * (4.0 * model.zeta**2 - 2.0)
+    c = w2 * om2**2
+    lo = np.full(p.shape, np.nan)
+    hi = np.full(p.shape, np.nan)
+    disc = b * b - 4.0 * a * c
+    for i in range(p.size):
+        if a[i] > 0:
+            if disc[i] <= 0 or b[i] >= 0:
+                continue  # the quadratic never goes negative for E > 0: no band
+            q = -0.5 * (b[i] - np.sqrt(disc[i]))  # stable roots q/a and c/q
+            e1, e2 = sorted((c[i] / q, q / a[i]))
+            lo[i], hi[i] = np.sqrt(e1), np.sqrt(e2)
+        elif a[i] == 0:
+            if b[i] < 0:
+                lo[i], hi[i] = np.sqrt(-c[i] / b[i]), np.inf
+        else:  # one positive root: the band runs from it to infinity
+            root = (-b[i] - np.sqrt(disc[i])) / (2.0 * a[i])
+            lo[i], hi[i] = np.sqrt(root), np.inf
+    return lo, hi
 
 
 def paper_eq30_half_width(model: ModalModel, amplitude: float) -> np.ndarray:
@@ -85,13 +121,22 @@ def margins(model: ModalModel, harmonics, criterion: str = "amplitude", toleranc
     for amplitude, frequency, _phase in harmonics:
         detuning = frequency - model.omega
         if criterion == "amplitude":
-            half = band_half_width(model, amplitude, tolerance) if amplitude > 0 and frequency > 0 \
-                else np.zeros_like(model.omega)
+            if amplitude > 0 and frequency > 0:
+                lo, hi = band_edges(model, amplitude, tolerance)
+            else:
+                lo = hi = np.full(model.omega.shape, np.nan)
+            banded = ~np.isnan(lo)
+            half = np.where(banded, 0.5 * (hi - lo), 0.0)
+            inside = banded & (frequency >= lo) & (frequency <= hi)
+            outside_distance = np.where(frequency < lo, lo - frequency, frequency - hi)
+            margin = np.where(~banded, np.abs(detuning),
+                              np.where(inside, -np.minimum(frequency - lo, hi - frequency), outside_distance))
         else:
             half = paper_eq30_half_width(model, amplitude)
+            margin = np.abs(detuning) - half
         amplification = stationary_amplitude(model.omega, model.zeta, 1.0, 1.0, frequency)
         predicted = stationary_amplitude(model.omega, model.zeta, p, amplitude, frequency)
-        rows.append((detuning, half, np.abs(detuning) - half, amplification, predicted))
+        rows.append((detuning, half, margin, amplification, predicted))
     stacked = [np.array([r[k] for r in rows]) for k in range(5)]  # (J, n) each
     worst = np.argmin(stacked[2], axis=0)
     pick = lambda a: a[worst, np.arange(model.num_modes)]  # noqa: E731
@@ -99,7 +144,8 @@ def margins(model: ModalModel, harmonics, criterion: str = "amplitude", toleranc
     amplification = np.nan_to_num(pick(stacked[3]), posinf=np.finfo(float).max)
     predicted = np.nan_to_num(pick(stacked[4]), posinf=np.finfo(float).max)
     return ModeMargins(criterion=criterion, omega=model.omega.copy(), detuning=pick(stacked[0]),
-                       half_width=pick(stacked[1]), margin=pick(stacked[2]), amplification=amplification,
+                       half_width=np.nan_to_num(pick(stacked[1]), posinf=np.finfo(float).max),
+                       margin=pick(stacked[2]), amplification=amplification,
                        predicted_amplitude=predicted, worst_harmonic=worst,
                        per_harmonic_margin=stacked[2],
                        per_harmonic_amplitude=np.nan_to_num(stacked[4], posinf=np.finfo(float).max))
