@@ -105,3 +105,15 @@ def test_large_deflection_flag_of_the_paper_case():
     far = simulate(StageMotion(ConstantAcceleration(0.1), HarmonicDisturbance(0.001, 5.0)), 10.0)
     assert near.large_deflection and np.abs(near.tip_deflection).max() > 0.05 * 0.575
     assert not far.large_deflection
+
+
+def test_undamped_band_edges_closed_form():
+    """Undamped: W_n = W* at ε = ω_n √(W*/(W* ± |p_n|γ)) (no upper edge once |p_n|γ ≥ W*)."""
+    from ftrm_ros.model.stability import band_edges
+    m = model(0.0)
+    p = np.abs(m.tip_participation)
+    for gamma, tol in ((1e-3, 5e-3), (1e-3, 1e-2), (4e-3, 5e-3)):
+        lo, hi = band_edges(m, gamma, tol)
+        np.testing.assert_allclose(lo, m.omega * np.sqrt(tol / (tol + p * gamma)), rtol=1e-12)
+        expected_hi = np.where(p * gamma < tol, m.omega * np.sqrt(tol / np.abs(tol - p * gamma)), np.inf)
+        np.testing.assert_allclose(hi, expected_hi, rtol=1e-12)

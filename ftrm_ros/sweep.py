@@ -1,0 +1,545 @@
+"""Parameter sweeps of the batch simulator: a full grid in, a tidy table out.
+
+One row per grid point (the Cartesian product of the value lists, last name varying fastest),
+each row carrying *all* parameters of its run plus what was measured on it::
+
+    from ftrm_ros.sweep import sweep
+    table = sweep({"epsilon": [5.0, 10.0, 15.0], "gamma": [0.001, 0.003],
+                   "acceleration": [0.1, 1.0], "damping_ratio": [0.0, 0.01]},
+                  duration=10.0, dt=1e-3)
+    table.to_csv("sweep.csv")
+    frame = table.to_pandas()          # needs pandas (an optional extra)
+
+Parameters (``SWEEP_PARAMETERS``; anything not in the grid takes the value of ``fixed`` or the
+paper's default): the disturbance γ sin(εt + φ) (Eq. 1), the stage drive s0 = v t + ½ a t²
+(Eq. 18; a = 0 is the paper's constant-velocity drive), the beam (Section 3's steel strip,
+optionally with a tip mass, PHYSICS.md), the model (modes, forcing convention, damping) and the
+initial tip values (Section 3), spread in the first-mode shape (PHYSICS.md).
+
+Measured columns (``METRIC_COLUMNS``), all on w(L, t), the tip deflection relative to the slider
+(Eq. 2), sampled every ``dt`` on 0 ≤ t ≤ duration:
+
+- ``peak``: max |w(L, t)| [m]; ``peak_fraction_of_length``: peak / L; ``large_deflection``: peak
+  above ``LARGE_DEFLECTION_FRACTION`` (3 %) of L, where linear theory is at its edge (PHYSICS.md 6);
+- ``rms``: √(mean w(L, t)²) [m];
+- ``settled_peak``: max |w(L, t)| for t ≥ ``settle_time`` (default duration/2) [m], and
+  ``settled_amplitude``: half the peak-to-peak of w(L, t) there [m] (the vibration about the
+  static offset −Σ p_n a/ω_n²). Undamped runs never settle: these are "after the start-up
+  transient", not steady state;
+- ``static_deflection``: Σ −p_n a/ω_n² of the model [m];
+- ``omega_1`` [rad/s]; ``stationary_amplitude_1`` W_1 [m]; ``band_half_width_1`` σ*_1 and
+  ``margin_1`` [rad/s] of the amplitude criterion for the allowable amplitude W*
+  (``allowable_amplitude``, PHYSICS.md item 4); ``margin_paper_eq30_1``: the paper's Eq. 30 margin;
+  ``min_margin`` and ``min_margin_mode`` (1-based): the worst mode of the amplitude criterion;
+- ``error``: empty, or why the row could not run (e.g. ``forcing="paper"`` with a tip mass, or a
+  dt too coarse for ε); its metrics are then NaN.
+
+Execution: rows are grouped by modal model (each worker builds a model once and reuses it), cut
+into chunks of ``chunk_size`` rows and run on a ``concurrent.futures.ProcessPoolExecutor`` with
+one worker per core (``backend="processes"``, the default), in this process
+(``backend="serial"``) or on a Dask cluster (``backend="dask"``, needs ``dask.distributed``: pass
+a ``client``, or the current default client is used, or a local cluster is started for the
+call). Every run is one whole-trajectory, vectorised pass of the exact stepper
+(``ftrm_ros.model.simulate``, ``scipy.signal.lfilter``), and all three backends give
+bit-identical tables.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import itertools
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from functools import lru_cache, partial
+from typing import Any
+
+import numpy as np
+
+from .model.errors import ParameterError
+from .model.modes import ModalModel, build_modal_model
+from .model.motion import ConstantAcceleration, HarmonicDisturbance, StageMotion
+from .model.params import BeamParams, Damping, ModelParams
+from .model.simulate import InitialConditions, simulate
+from .model.stability import LARGE_DEFLECTION_FRACTION, margins
+
+#: Every parameter a sweep can vary, with its default (the paper's case of Section 3:
+#: a = 0.1 m/s², γ = 1 mm, ε = 5 rad/s, w(L,0) = −1 mm, ẇ(L,0) = 1 mm/s, no damping, 5 modes).
+SWEEP_PARAMETERS: dict[str, Any] = {
+    "epsilon": 5.0,              # ε [rad/s], disturbance frequency (Eq. 1)
+    "gamma": 0.001,              # γ [m], disturbance amplitude (Eq. 1)
+    "phase": 0.0,                # φ [rad] of γ sin(εt + φ) (0 in the paper)
+    "acceleration": 0.1,         # a [m/s²] of s0 = v t + ½ a t² (Eq. 18)
+    "velocity": 0.0,             # v [m/s], the stage velocity at t = 0 (a = 0: constant velocity)
+    "damping_ratio": 0.0,        # ζ of every mode (the paper has none)
+    "rayleigh_mass": 0.0,        # α [1/s] of C = αM + βK
+    "rayleigh_stiffness": 0.0,   # β [s]
+    "num_modes": 5,
+    "forcing": "corrected",      # "corrected" (Γ_n) or "paper" (Eq. 16 as printed)
+    "tip_mass": 0.0,             # M_t [kg], end effector at x = L
+    "tip_rotary_inertia": 0.0,   # J_t [kg m²]
+    "length": 0.575,             # L [m]
+    "width": 0.028,              # b [m]
+    "thickness": 0.001,          # h [m]
+    "youngs_modulus": 197e9,     # E [Pa]
+    "density": 7850.0,           # ρ [kg/m³]
+    "tip_deflection0": -0.001,   # w(L, 0) [m]
+    "tip_velocity0": 0.001,      # ẇ(L, 0) [m/s]
+    "initial_shape": "first_mode",
+}
+_INTEGER_PARAMETERS = {"num_modes"}
+_STRING_PARAMETERS = {"forcing", "initial_shape"}
+
+#: Settings of the whole sweep, repeated in every row so that a CSV describes itself.
+SETTING_COLUMNS = ("duration", "dt", "settle_time", "allowable_amplitude")
+METRIC_COLUMNS = (
+    "peak", "peak_fraction_of_length", "large_deflection", "rms", "settled_peak",
+    "settled_amplitude", "static_deflection", "omega_1", "stationary_amplitude_1",
+    "band_half_width_1", "margin_1", "margin_paper_eq30_1", "min_margin", "min_margin_mode",
+    "error",
+)
+#: Default allowable stationary tip amplitude W* of the margin columns [m] (≈ 1.7 % of L).
+DEFAULT_ALLOWABLE_AMPLITUDE = 0.01
+BACKENDS = ("processes", "serial", "dask")
+
+
+# --------------------------------------------------------------------------------------------
+# The table
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class SweepTable:
+    """A tidy table: ``rows`` (one dict per run, keys ``columns``) in grid order."""
+
+    rows: list[dict[str, Any]]
+    columns: list[str]
+    elapsed: float = 0.0  # wall-clock seconds of the sweep
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def __iter__(self):
+        return iter(self.rows)
+
+    def column(self, name: str) -> np.ndarray:
+        """One column as an array (float where the values are numbers)."""
+        values = [row[name] for row in self.rows]
+        try:
+            return np.asarray(values, dtype=float)
+        except (TypeError, ValueError):
+            return np.asarray(values, dtype=object)
+
+    def where(self, **conditions: Any) -> SweepTable:
+        """The rows whose columns equal ``conditions`` (floats compared exactly)."""
+        rows = [r for r in self.rows if all(r[k] == v for k, v in conditions.items())]
+        return SweepTable(rows, list(self.columns), self.elapsed, dict(self.meta))
+
+    def to_csv(self, path: str | os.PathLike | io.TextIOBase | None = None) -> str | None:
+        """Write the table as CSV (floats round-trip exactly); returns the text if ``path`` is None."""
+        if path is None:
+            buffer = io.StringIO()
+            write_csv(buffer, self.rows, self.columns)
+            return buffer.getvalue()
+        write_csv(path, self.rows, self.columns)
+        return None
+
+    def to_pandas(self):
+        """The table as a ``pandas.DataFrame`` (pandas is an optional extra)."""
+        try:
+            import pandas
+        except ImportError as exc:  # pragma: no cover - depends on the environment
+            raise ImportError("SweepTable.to_pandas needs pandas (pip install pandas); "
+                              "use .rows or .to_csv() without it") from exc
+        return pandas.DataFrame(self.rows, columns=self.columns)
+
+
+def _format(value: Any, float_format: str | None) -> str:
+    if isinstance(value, (bool, np.bool_)):
+        return "1" if value else "0"
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value)) if float_format is None else format(float(value), float_format)
+    return str(value)
+
+
+def write_csv(path: str | os.PathLike | io.TextIOBase, rows: Iterable[Mapping[str, Any]],
+              columns: Sequence[str], float_format: str | None = None) -> None:
+    """Write ``rows`` as CSV with a header; floats as ``repr`` (exact) or ``float_format``."""
+    def emit(handle):
+        writer = csv.writer(handle, lineterminator="\n")
+        writer.writerow(columns)
+        for row in rows:
+            writer.writerow([_format(row[c], float_format) for c in columns])
+    if hasattr(path, "write"):
+        emit(path)
+    else:
+        with open(path, "w", newline="", encoding="utf-8") as handle:
+            emit(handle)
+
+
+# --------------------------------------------------------------------------------------------
+# One run
+# --------------------------------------------------------------------------------------------
+
+def _coerce(name: str, value: Any) -> Any:
+    if name in _STRING_PARAMETERS:
+        return str(value)
+    if name in _INTEGER_PARAMETERS:
+        if isinstance(value, (float, np.floating)) and float(value).is_integer():
+            return int(value)
+        return int(value) if isinstance(value, np.integer) else value
+    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
+        return float(value)
+    return value
+
+
+def _build_objects(p: Mapping[str, Any]) -> tuple[BeamParams, ModelParams, StageMotion, InitialConditions]:
+    beam = BeamParams(length=p["length"], width=p["width"], thickness=p["thickness"],
+                      youngs_modulus=p["youngs_modulus"], density=p["density"],
+                      tip_mass=p["tip_mass"], tip_rotary_inertia=p["tip_rotary_inertia"])
+    model = ModelParams(num_modes=p["num_modes"], forcing=p["forcing"],
+                        damping=Damping(ratio=p["damping_ratio"], rayleigh_mass=p["rayleigh_mass"],
+                                        rayleigh_stiffness=p["rayleigh_stiffness"]))
+    disturbance = HarmonicDisturbance(p["gamma"], p["epsilon"], p["phase"])
+    motion = StageMotion(ConstantAcceleration(p["acceleration"], start_velocity=p["velocity"]),
+                         disturbance)
+    initial = InitialConditions(p["tip_deflection0"], p["tip_velocity0"], p["initial_shape"])
+    return beam, model, motion, initial
+
+
+@lru_cache(maxsize=128)
+def _modal_model(beam: BeamParams, model: ModelParams) -> ModalModel:
+    """Modal models are cached per worker: rows sharing beam and model reuse one."""
+    return build_modal_model(beam, model)
+
+
+def tip_metrics(t: np.ndarray, tip: np.ndarray, settle_time: float, length: float) -> dict[str, float]:
+    """The time-history columns of a row from w(L, t) on the grid t (see the module docstring)."""
+    settled = tip[t >= settle_time - 1e-12 * max(1.0, abs(settle_time))]
+    if settled.size == 0:
+        settled = tip[-1:]
+    peak = float(np.max(np.abs(tip)))
+    return {
+        "peak": peak,
+        "peak_fraction_of_length": peak / length,
+        "large_deflection": bool(peak > LARGE_DEFLECTION_FRACTION * length),
+        "rms": float(np.sqrt(np.mean(tip * tip))),
+        "settled_peak": float(np.max(np.abs(settled))),
+        "settled_amplitude": float(0.5 * (np.max(settled) - np.min(settled))),
+    }
+
+
+def run_row(params: Mapping[str, Any], duration: float, dt: float, settle_time: float,
+            allowable_amplitude: float) -> dict[str, Any]:
+    """Simulate one parameter set and measure it; a bad parameter gives an ``error`` row."""
+    row: dict[str, Any] = dict(params)
+    row.update(duration=duration, dt=dt, settle_time=settle_time,
+               allowable_amplitude=allowable_amplitude)
+    try:
+        beam, model, motion, initial = _build_objects(params)
+        modal = _modal_model(beam, model)
+        trajectory = simulate(motion, duration, dt, initial=initial, modal_model=modal)
+    except ParameterError as exc:
+        row.update({name: math.nan for name in METRIC_COLUMNS})
+        row.update(large_deflection=False, min_margin_mode=0, error=str(exc))
+        return row
+    row.update(tip_metrics(trajectory.t, trajectory.tip_deflection, settle_time, beam.length))
+    harmonics = motion.harmonics
+    amplitude = margins(modal, harmonics, "amplitude", tolerance=allowable_amplitude)
+    paper = margins(modal, harmonics, "paper_eq30", tolerance=allowable_amplitude)
+    worst = int(np.argmin(amplitude.margin))
+    row.update(
+        static_deflection=modal.static_tip_deflection(params["acceleration"]),
+        omega_1=float(modal.omega[0]),
+        stationary_amplitude_1=float(amplitude.predicted_amplitude[0]),
+        band_half_width_1=float(amplitude.half_width[0]),
+        margin_1=float(amplitude.margin[0]),
+        margin_paper_eq30_1=float(paper.margin[0]),
+        min_margin=float(amplitude.margin[worst]),
+        min_margin_mode=worst + 1,
+        error="",
+    )
+    return row
+
+
+def _run_chunk(chunk: Sequence[tuple[int, dict[str, Any]]], duration: float, dt: float,
+               settle_time: float, allowable_amplitude: float) -> list[tuple[int, dict[str, Any]]]:
+    """Run a chunk of (row index, parameters) in order; module-level so that it pickles."""
+    return [(index, run_row(params, duration, dt, settle_time, allowable_amplitude))
+            for index, params in chunk]
+
+
+# --------------------------------------------------------------------------------------------
+# The grid
+# --------------------------------------------------------------------------------------------
+
+def expand_grid(grid: Mapping[str, Sequence[Any]], fixed: Mapping[str, Any] | None = None
+                ) -> list[dict[str, Any]]:
+    """All parameter sets of the full grid, in ``itertools.product`` order (last name fastest).
+
+    Raises ``ValueError`` for a name not in ``SWEEP_PARAMETERS``, a name both in ``grid`` and
+    ``fixed``, or an empty value list.
+    """
+    fixed = dict(fixed or {})
+    for name in itertools.chain(grid, fixed):
+        if name not in SWEEP_PARAMETERS:
+            raise ValueError(f"unknown sweep parameter {name!r}; choose from "
+                             + ", ".join(SWEEP_PARAMETERS))
+    both = set(grid) & set(fixed)
+    if both:
+        raise ValueError(f"parameters both swept and fixed: {sorted(both)}")
+    names = list(grid)
+    values = []
+    for name in names:
+        v = grid[name]
+        if isinstance(v, (str, bytes)) or np.ndim(v) == 0:
+            v = [v]
+        elif isinstance(v, np.ndarray):
+            v = v.ravel().tolist()
+        else:
+            v = list(v)
+        if not v:
+            raise ValueError(f"sweep parameter {name!r} has no values")
+        values.append([_coerce(name, x) for x in v])
+    base = {name: _coerce(name, fixed.get(name, default)) for name, default in SWEEP_PARAMETERS.items()}
+    rows = []
+    for combination in itertools.product(*values):
+        p = dict(base)
+        p.update(zip(names, combination))
+        rows.append(p)
+    return rows
+
+
+def _model_key(p: Mapping[str, Any]) -> tuple:
+    return tuple(str(p[k]) for k in ("length", "width", "thickness", "youngs_modulus", "density",
+                                     "tip_mass", "tip_rotary_inertia", "num_modes", "forcing",
+                                     "damping_ratio", "rayleigh_mass", "rayleigh_stiffness"))
+
+
+def _chunks(rows: list[dict[str, Any]], chunk_size: int) -> list[list[tuple[int, dict[str, Any]]]]:
+    """Rows grouped by modal model (stable), then cut into chunks of ``chunk_size``."""
+    order = sorted(range(len(rows)), key=lambda i: _model_key(rows[i]))
+    indexed = [(i, rows[i]) for i in order]
+    return [indexed[k:k + chunk_size] for k in range(0, len(indexed), chunk_size)]
+
+
+def _default_workers() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+_BLAS_THREAD_SETTERS = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
+                        "openblas_set_num_threads64_", "openblas_set_num_threads")
+
+
+def single_threaded_blas() -> None:
+    """Worker initializer: one BLAS thread per worker process.
+
+    Each run does many 4×4 matrix exponentials; with the default OpenBLAS thread pool in every
+    forked worker, the idle BLAS threads spin and two workers on two cores run several times
+    *slower* than one process. ``threadpoolctl`` is used if installed, else the OpenBLAS
+    libraries already loaded (numpy's and scipy's) are told directly, through their C API.
+    """
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[name] = "1"
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        pass
+    else:  # pragma: no cover - depends on the environment
+        threadpool_limits(1)
+        return
+    try:
+        with open("/proc/self/maps", encoding="utf-8") as maps:
+            paths = {line.split()[-1] for line in maps if "openblas" in line.lower() and "/" in line}
+    except OSError:  # pragma: no cover - not Linux
+        return
+    import ctypes
+    for path in paths:
+        try:
+            library = ctypes.CDLL(path)
+        except OSError:  # pragma: no cover
+            continue
+        for symbol in _BLAS_THREAD_SETTERS:
+            setter = getattr(library, symbol, None)
+            if setter is not None:
+                setter(1)
+                break
+
+
+def _progress_bar(progress: Any, total: int):
+    """(update(n), close()) for ``progress``: False, True (own tqdm bar) or a tqdm-like object."""
+    if progress is True:
+        from tqdm import tqdm
+        bar = tqdm(total=total, unit="run", desc="sweep")
+        return bar.update, bar.close
+    if progress:
+        return progress.update, (lambda: None)
+    return (lambda n: None), (lambda: None)
+
+
+def sweep(grid: Mapping[str, Sequence[Any]], duration: float = 10.0, dt: float = 1e-3, *,
+          fixed: Mapping[str, Any] | None = None, settle_time: float | None = None,
+          allowable_amplitude: float = DEFAULT_ALLOWABLE_AMPLITUDE, backend: str = "processes",
+          chunk_size: int | None = None, max_workers: int | None = None, client: Any = None,
+          progress: Any = False) -> SweepTable:
+    """Run the full grid ``grid`` (name → values) and return a tidy ``SweepTable``.
+
+    Args:
+        grid: parameter name (``SWEEP_PARAMETERS``) → sequence of values; the grid is their
+            Cartesian product. A scalar is a one-value list.
+        duration: simulated time per run [s] (0 ≤ t ≤ duration, both ends sampled).
+        dt: time step [s]; must resolve every ε with 8 steps a period (else an ``error`` row).
+        fixed: values for parameters not swept (defaults: ``SWEEP_PARAMETERS``).
+        settle_time: start of the "settled" window [s]; default duration/2.
+        allowable_amplitude: W* [m] of the margin columns.
+        backend: "processes" (default; one worker process per core), "serial" or "dask".
+        chunk_size: rows per task; default ≈ rows / (4 × workers), at least 1.
+        max_workers: worker processes of the "processes" backend (default: usable cores).
+        client: a ``dask.distributed.Client`` for the "dask" backend (default: the current
+            client, or a temporary ``LocalCluster``).
+        progress: False, True (a tqdm bar) or any object with ``update(n)``.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    settle = 0.5 * duration if settle_time is None else float(settle_time)
+    rows = expand_grid(grid, fixed)
+    workers = max_workers or _default_workers()
+    if chunk_size is None:
+        chunk_size = max(1, math.ceil(len(rows) / (4 * workers)))
+    if int(chunk_size) != chunk_size or chunk_size < 1:
+        raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    chunks = _chunks(rows, int(chunk_size))
+    task = partial(_run_chunk, duration=float(duration), dt=float(dt), settle_time=settle,
+                   allowable_amplitude=float(allowable_amplitude))
+    update, close = _progress_bar(progress, len(rows))
+    results: list[dict[str, Any] | None] = [None] * len(rows)
+
+    def collect(done: list[tuple[int, dict[str, Any]]]) -> None:
+        for index, row in done:
+            results[index] = row
+        update(len(done))
+
+    start = time.perf_counter()
+    try:
+        if backend == "serial" or (backend == "processes" and (workers == 1 or len(chunks) == 1)):
+            for chunk in chunks:
+                collect(task(chunk))
+        elif backend == "processes":
+            with ProcessPoolExecutor(max_workers=min(workers, len(chunks)),
+                                     initializer=single_threaded_blas) as pool:
+                for future in as_completed([pool.submit(task, c) for c in chunks]):
+                    collect(future.result())
+        else:
+            _run_dask(task, chunks, client, collect)
+    finally:
+        close()
+    elapsed = time.perf_counter() - start
+    columns = ["run", *SWEEP_PARAMETERS, *SETTING_COLUMNS, *METRIC_COLUMNS]
+    table_rows = []
+    for index, row in enumerate(results):
+        assert row is not None
+        table_rows.append({"run": index, **row})
+    return SweepTable(table_rows, columns, elapsed,
+                      meta={"backend": backend, "chunks": len(chunks), "chunk_size": int(chunk_size),
+                            "swept": list(grid)})
+
+
+def _run_dask(task: Callable, chunks: list, client: Any, collect: Callable) -> None:
+    """Run the chunks as Dask futures on ``client`` (or the default client, or a local cluster)."""
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed as dask_as_completed, get_client
+    except ImportError as exc:
+        raise ImportError("backend='dask' needs dask.distributed (pip install 'dask[distributed]')") from exc
+    owned = None
+    if client is None:
+        try:
+            client = get_client()
+        except ValueError:
+            owned = LocalCluster(n_workers=_default_workers(), threads_per_worker=1, processes=True)
+            client = Client(owned)
+    try:
+        futures = client.map(task, chunks, pure=False)
+        for future in dask_as_completed(futures):
+            collect(future.result())
+    finally:
+        if owned is not None:
+            client.close()
+            owned.close()
+
+
+# --------------------------------------------------------------------------------------------
+# CLI
+# --------------------------------------------------------------------------------------------
+
+def parse_values(name: str, text: str) -> list[Any]:
+    """``"0.001,0.003"`` → [0.001, 0.003]; ``"0:20:41"`` → 41 evenly spaced values 0 … 20."""
+    if name in _STRING_PARAMETERS:
+        return [s.strip() for s in text.split(",") if s.strip()]
+    if text.count(":") == 2:
+        start, stop, num = text.split(":")
+        return list(np.linspace(float(start), float(stop), int(num)))
+    return [float(s) for s in text.split(",") if s.strip()]
+
+
+def _name_value(text: str) -> tuple[str, str]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUES, got {text!r}")
+    name, value = text.split("=", 1)
+    return name.strip(), value.strip()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``sweep --grid epsilon=0:20:41 --grid gamma=0.001,0.003 --out sweep.csv``."""
+    parser = argparse.ArgumentParser(
+        prog="sweep", description="Full-grid parameter sweep of the FTRM batch simulator; writes a "
+        "tidy CSV (one row per run: all parameters, peak, RMS, settled peak, margins). "
+        "Parameters: " + ", ".join(SWEEP_PARAMETERS) + ".")
+    parser.add_argument("--grid", action="append", type=_name_value, default=[], metavar="NAME=VALUES",
+                        help="a swept parameter: comma list (forcing=corrected,paper) or "
+                        "start:stop:num (epsilon=0:20:41); repeat for a full grid")
+    parser.add_argument("--set", action="append", type=_name_value, default=[], metavar="NAME=VALUE",
+                        help="a fixed parameter value (default: the paper's case)")
+    parser.add_argument("--duration", type=float, default=10.0, help="simulated time per run [s]")
+    parser.add_argument("--dt", type=float, default=1e-3, help="time step [s]")
+    parser.add_argument("--settle-time", type=float, default=None,
+                        help="start of the settled window [s] (default duration/2)")
+    parser.add_argument("--allowable-amplitude", type=float, default=DEFAULT_ALLOWABLE_AMPLITUDE,
+                        help="W* of the margin columns [m]")
+    parser.add_argument("--backend", choices=BACKENDS, default="processes")
+    parser.add_argument("--chunk-size", type=int, default=None)
+    parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--out", default="-", help="CSV file, or - for stdout")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    single_threaded_blas()  # a program of its own: one BLAS thread, as in the workers
+    try:
+        grid = {name: parse_values(name, value) for name, value in args.grid}
+        fixed = {name: parse_values(name, value)[0] for name, value in args.set}
+        table = sweep(grid, args.duration, args.dt, fixed=fixed, settle_time=args.settle_time,
+                      allowable_amplitude=args.allowable_amplitude, backend=args.backend,
+                      chunk_size=args.chunk_size, max_workers=args.workers, progress=not args.quiet)
+    except (ValueError, ImportError) as exc:
+        print(f"sweep: {exc}", file=sys.stderr)
+        return 2
+    if args.out == "-":
+        table.to_csv(sys.stdout)
+    else:
+        table.to_csv(args.out)
+    if not args.quiet:
+        failed = sum(1 for r in table.rows if r["error"])
+        print(f"sweep: {len(table)} runs in {table.elapsed:.2f} s ({table.meta['backend']}, "
+              f"{table.meta['chunks']} chunks){f', {failed} failed' if failed else ''}",
+              file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
