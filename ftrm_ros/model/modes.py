@@ -29,14 +29,24 @@ from numpy.polynomial.legendre import leggauss
 from .errors import ParameterError
 from .params import BeamParams, ModelParams
 
-#: Gauss–Legendre points for the modal integrals (exact far past mode 40).
-_QUAD_POINTS = 400
+#: Composite Gauss–Legendre for the modal integrals: 50 panels of 12 points, i.e. ≥ 12 points per
+#: half wave of mode 40 (machine precision for every mode the core builds).
+_QUAD_PANELS, _QUAD_ORDER = 50, 12
 
 
 @lru_cache(maxsize=1)
 def _gauss_legendre() -> tuple[np.ndarray, np.ndarray]:
-    """Nodes and weights on [−1, 1], computed once (leggauss solves an eigenproblem)."""
-    return leggauss(_QUAD_POINTS)
+    """Composite nodes and weights on [−1, 1], computed once.
+
+    A single 400-point ``leggauss`` solves a 400×400 eigenproblem, which took 1.6–2.7 s with
+    multi-threaded OpenBLAS on two cores: most of the node's start-up. Panels of a 12-point rule
+    cost nothing and integrate the shapes just as exactly.
+    """
+    nodes, weights = leggauss(_QUAD_ORDER)
+    edges = np.linspace(-1.0, 1.0, _QUAD_PANELS + 1)
+    half = 0.5 * (edges[1:] - edges[:-1])
+    mid = 0.5 * (edges[1:] + edges[:-1])
+    return (mid[:, None] + half[:, None] * nodes[None, :]).ravel(), (half[:, None] * weights[None, :]).ravel()
 
 
 def frequency_function(lam: np.ndarray | float, mass_ratio: float = 0.0, inertia_ratio: float = 0.0):
