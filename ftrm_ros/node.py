@@ -603,6 +603,10 @@ def main(argv: list[str] | None = None) -> int:
             return 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: BLE001
+        if rclpy.ok():
+            raise
+        # SIGINT/SIGTERM shut the context down while the node was being built: a clean stop.
     finally:
         if node is not None:
             node.close()

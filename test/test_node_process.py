@@ -57,10 +57,13 @@ def test_signal_stops_cleanly_with_a_complete_recording(tmp_path, sig):
     rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
     try:
         probe = rclpy.create_node("probe", context=context)
-        # Wait on graph events until the sim node and its publisher are in our graph cache.
+        # Wait on graph events until the sim node is in our graph cache, then for its reset
+        # service; the signal may still land while it finishes its set-up, which must be clean too.
         deadline = time.monotonic() + 30
-        while not (probe.wait_for_node("/ftrm_sim", 1.0) and probe.get_publishers_info_by_topic("/tip/deflection")):
+        while not probe.wait_for_node("/ftrm_sim", 1.0):
             assert time.monotonic() < deadline and proc.poll() is None, "sim did not come up"
+        from std_srvs.srv import Trigger
+        assert probe.create_client(Trigger, "/reset").wait_for_service(timeout_sec=30)
         proc.send_signal(sig)
         stdout, stderr = proc.communicate(timeout=30)
     finally:

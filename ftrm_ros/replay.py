@@ -1,0 +1,414 @@
+"""``ros2 run ftrm_ros replay FILE.mcap``: republish a recorded run with its original timing.
+
+Usage::
+
+    replay FILE.mcap [--rate R | --fast] [--start S] [--end E] [--topics T [T ...]] [--loop]
+                     [--clock [HZ]] [--delay D] [--wait-for-subscribers] [--ros-args ...]
+
+What is published. Every recorded topic except, by default, the simulator's *inputs*
+(``.../stage/setpoint``, ``.../stage/trajectory``: replaying them would drive a live ``sim``) and
+``/parameter_events`` (recorded parameter events would look like live changes of a running
+``/ftrm_sim``); ``--topics`` names exactly the topics to publish, any of these included. The
+recorded CDR bytes are published as they are (``Publisher.publish(bytes)``, no re-serialisation),
+by a node named ``ftrm_replay``, each topic with the QoS its recorded publisher offered
+(``offered_qos_profiles`` of the channel: reliability, durability, history, depth; see
+:func:`ftrm_ros.mcap_io.qos_from_offered_profiles`), so the latched ``/stability/margins`` is
+transient-local again. Channels whose type is not a ROS 2 message installed here (another
+message encoding than ``cdr``, another schema encoding than ``ros2msg``, an unknown package) are
+skipped with a warning.
+
+Timing. Message k is published at wall time t0 + (log_time_k − log_time_0) / R, log_time being
+the recorded simulation time; the schedule is absolute, so late wake-ups do not accumulate.
+``--fast`` publishes as fast as possible (note: a keep-last publisher then overwrites samples
+that slow subscribers have not taken yet, as DDS keep-last does). ``--start``/``--end`` select
+the window S <= log_time <= E in seconds of *recorded simulation time* (the sim's clock starts at
+0); the replay starts at once with the first message in the window. ``--loop`` repeats the window
+until interrupted. ``--delay`` (default 0.5 s) waits after creating the publishers so that
+subscribers are discovered before the first message; ``--wait-for-subscribers`` additionally
+waits until every publisher has a matched subscription.
+
+``--clock [HZ]`` publishes ``/clock`` (rosgraph_msgs/Clock, reliable, keep-last 10, which
+matches rclpy's best-effort time source) carrying recorded simulation times: just before the
+first message of the window and then before every message whose log time is at least 1/HZ
+(default 100 Hz) of *simulation time* after the last clock value, so every clock value equals a
+recorded log time and the clock never runs ahead of the messages. With ``--clock`` a recorded
+``/clock`` channel (``sim.publish_clock``) is not replayed, so there is one clock. With ``--loop``
+the clock jumps back at every repetition, as time does.
+
+Files. A truncated recording (the sim was killed: no summary, no footer) is replayed up to the
+last readable record, with a note saying so. Errors exit with status 2 and one line on stderr
+(missing file, not an MCAP file, MCAP without the ``ros2`` profile, nothing replayable, a bad
+window, unknown ``--topics``). SIGINT/SIGTERM stop the replay cleanly (status 0); at the end the
+publishers wait (up to 0.5 s) until reliable subscribers acknowledged everything.
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Sequence
+
+from .mcap_io import McapRecording, RecordingFileError, message_class, qos_from_offered_profiles
+
+PROG = "replay"
+NODE_NAME = "ftrm_replay"
+CLOCK_TOPIC = "/clock"
+CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+DEFAULT_CLOCK_HZ = 100.0
+DEFAULT_DELAY_S = 0.5
+ACK_TIMEOUT_S = 0.5
+#: Suffixes of the topics the sim *subscribes* to; not replayed unless named with --topics.
+INPUT_TOPIC_SUFFIXES = ("/stage/setpoint", "/stage/trajectory")
+PARAMETER_EVENTS = "/parameter_events"
+
+
+class UsageError(Exception):
+    """Bad command line or nothing to replay: one line, exit status 2."""
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def _non_negative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a time in seconds") from None
+    if value != value or abs(value) == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite time in seconds, got {text}")
+    return value
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit status 2, no usage dump
+        raise UsageError(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog=PROG, description="Republish a recorded ftrm_ros run (MCAP) with its original "
+                     "timing, QoS and CDR bytes.", epilog="Times are recorded simulation times [s].")
+    parser.add_argument("file", help="the .mcap file (or a bag folder holding exactly one)")
+    speed = parser.add_mutually_exclusive_group()
+    speed.add_argument("--rate", type=_positive, default=1.0, metavar="R",
+                       help="playback speed factor (default 1: real time)")
+    speed.add_argument("--fast", action="store_true", help="publish as fast as possible")
+    parser.add_argument("--start", type=_seconds, metavar="S", help="first log time to replay [s]")
+    parser.add_argument("--end", type=_seconds, metavar="E", help="last log time to replay [s]")
+    parser.add_argument("--topics", nargs="+", metavar="T",
+                        help="replay exactly these topics (default: all but the sim's inputs and "
+                             "/parameter_events)")
+    parser.add_argument("--loop", action="store_true", help="repeat until interrupted")
+    parser.add_argument("--clock", nargs="?", const=DEFAULT_CLOCK_HZ, type=_positive, metavar="HZ",
+                        help=f"publish /clock with the recorded simulation time, every 1/HZ of it "
+                             f"(default {DEFAULT_CLOCK_HZ:g} Hz)")
+    parser.add_argument("--delay", type=_non_negative, default=DEFAULT_DELAY_S, metavar="D",
+                        help=f"wait D s after creating the publishers (discovery; default {DEFAULT_DELAY_S:g})")
+    parser.add_argument("--wait-for-subscribers", action="store_true",
+                        help="before starting, wait until every publisher has a subscriber")
+    return parser
+
+
+@dataclass
+class _Topic:
+    name: str
+    type_name: str
+    msg_class: type
+    qos: object
+    publisher: object = None
+    count: int = 0
+
+
+@dataclass
+class ReplayStats:
+    messages: int = 0
+    clock_messages: int = 0
+    passes: int = 0
+    first_log_time: Optional[int] = None
+    last_log_time: Optional[int] = None
+    wall_s: float = 0.0
+    per_topic: Dict[str, int] = field(default_factory=dict)
+    interrupted: bool = False
+
+
+def _warn(text: str) -> None:
+    print(f"{PROG}: warning: {text}", file=sys.stderr, flush=True)
+
+
+def _note(text: str) -> None:
+    print(f"{PROG}: {text}", file=sys.stderr, flush=True)
+
+
+def _normalise(topic: str) -> str:
+    return topic if topic.startswith("/") else "/" + topic
+
+
+def _default_selected(topic: str) -> bool:
+    return topic != PARAMETER_EVENTS and not topic.endswith(INPUT_TOPIC_SUFFIXES)
+
+
+class Replayer:
+    """Decides what to publish and how (:meth:`plan`), then publishes it (:meth:`run`)."""
+
+    def __init__(self, recording: McapRecording, *, topics: Optional[Sequence[str]] = None,
+                 clock_hz: Optional[float] = None):
+        self.rec = recording
+        self.explicit = None if topics is None else [_normalise(t) for t in topics]
+        self.clock_hz = clock_hz
+        self.topics: Dict[str, _Topic] = {}
+        self._by_channel: Dict[int, Optional[_Topic]] = {}
+        self._skipped: Dict[str, str] = {}
+
+    # -- planning -----------------------------------------------------------------------------
+    def _wanted(self, topic: str) -> bool:
+        if self.clock_hz is not None and topic == CLOCK_TOPIC:
+            return False  # replaced by the generated clock
+        if self.explicit is not None:
+            return topic in self.explicit
+        return _default_selected(topic)
+
+    def _check_channel(self, channel) -> _Topic | str:
+        """A _Topic for a replayable channel, else the reason it is skipped."""
+        if channel.message_encoding != "cdr":
+            return f"message encoding {channel.message_encoding!r} is not cdr"
+        schema = self.rec.schema_of(channel)
+        if schema is None:
+            return "no schema"
+        if schema.encoding != "ros2msg":
+            return f"schema {schema.name!r} has encoding {schema.encoding!r}, not ros2msg"
+        try:
+            cls = message_class(schema.name)
+        except LookupError as exc:
+            return f"unknown type {schema.name}: {exc}"
+        qos, note = qos_from_offered_profiles(channel.metadata.get("offered_qos_profiles"))
+        if note and "no offered_qos_profiles" not in note:
+            _warn(f"{channel.topic}: {note}")
+        return _Topic(channel.topic, schema.name, cls, qos)
+
+    def _topic_for(self, channel) -> Optional[_Topic]:
+        cached = self._by_channel.get(channel.id, False)
+        if cached is not False:
+            return cached
+        result: Optional[_Topic] = None
+        if self._wanted(channel.topic):
+            existing = self.topics.get(channel.topic)
+            checked = self._check_channel(channel)
+            if isinstance(checked, str):
+                if channel.topic not in self._skipped:
+                    self._skipped[channel.topic] = checked
+                    _warn(f"skipping {channel.topic}: {checked}")
+            elif existing is not None and existing.type_name != checked.type_name:
+                _warn(f"skipping a second channel of {channel.topic}: type {checked.type_name} "
+                      f"differs from {existing.type_name}")
+            else:
+                result = existing or checked
+                self.topics[channel.topic] = result
+        self._by_channel[channel.id] = result
+        return result
+
+    def plan(self) -> None:
+        """Check the file and the selection; raises RecordingFileError / UsageError."""
+        self.rec.require_ros2()
+        self.rec.scan()
+        available = self.rec.topics()
+        if self.explicit is not None:
+            missing = [t for t in self.explicit if t not in available]
+            if missing and not self.rec.truncated:
+                raise UsageError(f"{', '.join(missing)} not in {self.rec.path.name} "
+                                 f"(recorded topics: {', '.join(sorted(available)) or 'none'})")
+            if missing:
+                _warn(f"{', '.join(missing)} not seen yet in the readable part of the truncated file")
+        for cid in sorted(self.rec.channels):
+            self._topic_for(self.rec.channels[cid])
+        if not self.topics and not (self.rec.truncated and self.explicit):
+            why = "; ".join(f"{t}: {r}" for t, r in sorted(self._skipped.items()))
+            raise UsageError(f"nothing to replay in {self.rec.path.name}" + (f" ({why})" if why else
+                                                                              " (no selected topics)"))
+
+    # -- publishing ---------------------------------------------------------------------------
+    def create_publishers(self, node) -> None:
+        for topic in self.topics.values():
+            if topic.publisher is None:
+                topic.publisher = node.create_publisher(topic.msg_class, topic.name, topic.qos)
+        self._node = node
+        if self.clock_hz is not None and getattr(self, "_clock_pub", None) is None:
+            from rclpy.qos import QoSProfile
+            from rosgraph_msgs.msg import Clock
+            self._clock_cls = Clock
+            self._clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, QoSProfile(depth=10))
+
+    def publishers(self) -> List[object]:
+        pubs = [t.publisher for t in self.topics.values() if t.publisher is not None]
+        if getattr(self, "_clock_pub", None) is not None:
+            pubs.append(self._clock_pub)
+        return pubs
+
+    def _publish_clock(self, log_time: int) -> None:
+        msg = self._clock_cls()
+        msg.clock.sec, msg.clock.nanosec = divmod(log_time, 1_000_000_000)
+        self._clock_pub.publish(msg)
+
+    def run(self, *, rate: float = 1.0, fast: bool = False, start_ns: Optional[int] = None,
+            end_ns: Optional[int] = None, loop: bool = False,
+            stop: Optional[threading.Event] = None) -> ReplayStats:
+        """Publish the window once (or until ``stop`` with ``loop``); returns what was sent."""
+        stop = stop or threading.Event()
+        stats = ReplayStats()
+        clock_period = None if self.clock_hz is None else int(round(1e9 / self.clock_hz))
+        topics_filter = self.explicit
+        wall_start = time.monotonic()
+        while not stop.is_set():
+            stats.passes += 1
+            base_log = base_wall = None
+            last_clock = None
+            sent_this_pass = 0
+            for channel, message in self.rec.messages(topics=topics_filter, start_ns=start_ns, end_ns=end_ns):
+                topic = self._topic_for(channel)
+                if topic is None:
+                    continue
+                if topic.publisher is None:  # a channel that appeared later in a streamed file
+                    topic.publisher = self._node.create_publisher(topic.msg_class, topic.name, topic.qos)
+                log_time = message.log_time
+                if base_log is None:
+                    base_log, base_wall = log_time, time.monotonic()
+                elif not fast:
+                    delay = base_wall + (log_time - base_log) * 1e-9 / rate - time.monotonic()
+                    if delay > 0 and stop.wait(delay):
+                        break
+                if stop.is_set():
+                    break
+                if clock_period is not None and (last_clock is None or log_time >= last_clock + clock_period):
+                    self._publish_clock(log_time)
+                    last_clock = log_time
+                    stats.clock_messages += 1
+                topic.publisher.publish(message.data)
+                topic.count += 1
+                sent_this_pass += 1
+                stats.messages += 1
+                if stats.first_log_time is None or log_time < stats.first_log_time:
+                    stats.first_log_time = log_time
+                if stats.last_log_time is None or log_time > stats.last_log_time:
+                    stats.last_log_time = log_time
+            if not loop or sent_this_pass == 0:
+                break
+        stats.interrupted = stop.is_set()
+        stats.wall_s = time.monotonic() - wall_start
+        stats.per_topic = {name: t.count for name, t in self.topics.items()}
+        return stats
+
+
+def _window(args) -> tuple[Optional[int], Optional[int]]:
+    start_ns = None if args.start is None else max(0, int(round(args.start * 1e9)))
+    end_ns = None if args.end is None else int(round(args.end * 1e9))
+    if end_ns is not None and end_ns < 0:
+        raise UsageError(f"--end {args.end:g} is before the start of the recording")
+    if start_ns is not None and end_ns is not None and start_ns > end_ns:
+        raise UsageError(f"--start {args.start:g} is after --end {args.end:g}")
+    return start_ns, end_ns
+
+
+def _fmt_t(ns: Optional[int]) -> str:
+    return "-" if ns is None else f"{ns * 1e-9:.3f} s"
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of ``ros2 run ftrm_ros replay``; ``argv`` without the program name (default:
+    ``sys.argv[1:]``); returns the exit status (0 ok, 2 error)."""
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # a Ctrl-C before the signal handlers are in place
+        return 0
+
+
+def _main(argv: Optional[Sequence[str]]) -> int:
+    argv = list(sys.argv if argv is None else [PROG, *argv])
+    stop = threading.Event()
+
+    def on_signal(_signum, _frame):
+        stop.set()
+
+    try:
+        from rclpy.utilities import remove_ros_args
+        args = build_parser().parse_args(remove_ros_args(argv)[1:])
+        start_ns, end_ns = _window(args)
+        recording = McapRecording(args.file)
+        replayer = Replayer(recording, topics=args.topics, clock_hz=args.clock)
+        replayer.plan()
+    except (UsageError, RecordingFileError) as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 2
+    if recording.truncated:
+        _warn(f"{recording.path.name} is truncated (no summary/footer: the recording did not finish); "
+              "replaying the readable part")
+
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.signals import SignalHandlerOptions
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    context = rclpy.Context()
+    rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        node = rclpy.create_node(NODE_NAME, context=context)
+        replayer.create_publishers(node)
+        names = sorted(replayer.topics)
+        _note(f"replaying {len(names)} topics from {recording.path.name}: {', '.join(names)}"
+              + (f" + generated {CLOCK_TOPIC}" if args.clock else ""))
+        if args.wait_for_subscribers:
+            _note("waiting for a subscriber on every topic ...")
+            while not stop.is_set() and any(p.get_subscription_count() == 0 for p in replayer.publishers()):
+                stop.wait(0.02)
+        if args.delay > 0:
+            stop.wait(args.delay)
+        stats = replayer.run(rate=args.rate, fast=args.fast, start_ns=start_ns, end_ns=end_ns,
+                             loop=args.loop, stop=stop) if not stop.is_set() else ReplayStats(interrupted=True)
+        deadline = time.monotonic() + ACK_TIMEOUT_S
+        for pub in replayer.publishers():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            pub.wait_for_all_acked(Duration(nanoseconds=int(remaining * 1e9)))
+    finally:
+        if node is not None:
+            node.destroy_node()
+        context.try_shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if stats.messages == 0 and not stats.interrupted:
+        window = "" if start_ns is None and end_ns is None else \
+            f" in the window [{_fmt_t(start_ns)}, {_fmt_t(end_ns)}]"
+        print(f"{PROG}: error: no messages to replay{window}", file=sys.stderr)
+        return 2
+    speed = "as fast as possible" if args.fast else f"at rate {args.rate:g}"
+    print(f"{PROG}: published {stats.messages} messages ({stats.clock_messages} /clock) {speed}, log times "
+          f"{_fmt_t(stats.first_log_time)} to {_fmt_t(stats.last_log_time)}, {stats.passes} pass(es), "
+          f"{stats.wall_s:.3f} s wall" + (" (interrupted)" if stats.interrupted else ""), flush=True)
+    if recording.truncated:
+        print(f"{PROG}: the file is truncated: replayed its readable part (up to log time "
+              f"{_fmt_t(stats.last_log_time)})"
+              + (f" ({recording.tail_error})" if recording.tail_error else ""), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,681 @@
+"""``ros2 run ftrm_ros report FILE.mcap``: plots, a CSV and a text summary of a recorded run.
+
+Usage::
+
+    report FILE.mcap [--out DIR] [--settle S]
+
+Needs no ROS graph (no ``rclpy.init``): messages are decoded with ``mcap_ros2``'s
+``DecoderFactory`` from the schemas stored in the file, so the file alone is enough. Works on a
+truncated recording too (a run killed before it closed its file): it reports what is readable
+and says so. Writes, into DIR (default: the recording's folder), for a file ``NAME.mcap``:
+
+- ``NAME_report.png``: tip deflection w(L,t), stage position s(t), the per-mode stability margins
+  over time (``/stability/margins``, negative = inside the resonance band) and the amplitude
+  spectrum of w with every natural frequency ω_n and the disturbance frequency ε marked;
+- ``NAME_series.csv``: one row per recorded stamp of the high-rate streams, columns
+  ``t_s`` (the header stamp, exact to the ns), ``tip_deflection_m`` (``/tip/deflection``
+  vector.y), ``tip_position_m`` (``/tip/position`` point.y, s + w), ``stage_position_m``,
+  ``stage_velocity_m_s``, ``drive_force_N`` (``/joint_states`` position, velocity, effort);
+  values as recorded (shortest round-trip decimal), an empty field where a stream has no sample;
+- ``NAME_summary.txt`` (also printed): peak and RMS tip deflection, the peak after the settling
+  window (first S seconds left out, ``--settle``, default 1 s), the dominant frequency of w, the
+  margins, and the run's metadata: parameters, changes and resets, duration, message counts per
+  topic (and recorder drops, from gaps in the per-topic sequence numbers), truncated or not.
+
+The spectrum: w on a uniform grid (the recorded stamps if they are uniform; otherwise linear
+interpolation at their median spacing, which the summary mentions), mean removed, periodic Hann
+window, amplitude-correct scaling 2|X_k| / Σ w_n (a sinusoid of amplitude A on a bin reads A);
+the dominant frequency is the highest bin above 0 Hz refined by parabolic interpolation of the
+log amplitude (its uncertainty is well below the bin spacing 1/(N dt), which is also reported).
+
+ω_n are computed from the recorded parameters with :func:`ftrm_ros.model.modes.build_modal_model`
+(the parameters in effect at the end of the run: the ``ftrm_ros.parameters`` record, plus the
+recorded changes, beam/model ones only after a recorded reset), checked against the values the
+node published in ``/diagnostics`` when present (which are used if the parameters are missing).
+
+Exit status 0, or 2 with one line on stderr (missing/foreign/non-ROS 2 file, no tip deflection
+in it, output folder not writable).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .mcap_io import McapRecording, RecordingFileError, recorded_parameters
+
+PROG = "report"
+DEFAULT_SETTLE_S = 1.0
+CSV_COLUMNS = ("t_s", "tip_deflection_m", "tip_position_m", "stage_position_m", "stage_velocity_m_s",
+               "drive_force_N")
+
+# Roles of the topics the report reads: (type, topic suffix) -- suffixes so that a sim started in
+# a namespace is recognised too.
+_ROLES = {
+    "deflection": ("geometry_msgs/msg/Vector3Stamped", "tip/deflection"),
+    "position": ("geometry_msgs/msg/PointStamped", "tip/position"),
+    "joints": ("sensor_msgs/msg/JointState", "joint_states"),
+    "margins": ("std_msgs/msg/Float64MultiArray", "stability/margins"),
+    "diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", "diagnostics"),
+    "parameters": ("rcl_interfaces/msg/ParameterEvent", "parameter_events"),
+    "events": ("std_msgs/msg/String", "/events"),
+}
+_BEAM_KEYS = ("beam.length", "beam.width", "beam.thickness", "beam.youngs_modulus", "beam.density",
+              "beam.tip_mass", "beam.damping_ratio", "model.num_modes", "model.forcing")
+
+
+class ReportError(Exception):
+    """Nothing to report, or outputs cannot be written: one line, exit status 2."""
+
+
+@dataclass
+class Spectrum:
+    frequency_hz: np.ndarray
+    amplitude: np.ndarray
+    dt: float
+    samples: int
+    resampled: bool
+    dominant_hz: float
+    dominant_amplitude: float
+
+    @property
+    def resolution_hz(self) -> float:
+        return 1.0 / (self.samples * self.dt)
+
+
+@dataclass
+class RunReport:
+    """Everything the outputs are made of (see :func:`analyse`)."""
+
+    path: Path
+    truncated: bool
+    tail_error: Optional[str]
+    library: str
+    profile: str
+    # high-rate series, one entry per stamp (NaN where a stream has no sample)
+    stamps_ns: np.ndarray
+    columns: Dict[str, np.ndarray]
+    # per-topic bookkeeping
+    counts: Dict[str, int]
+    dropped: Dict[str, int]
+    first_log_ns: Optional[int]
+    last_log_ns: Optional[int]
+    # margins over time
+    margins_t: np.ndarray
+    margins: np.ndarray  # (samples, modes), NaN-padded
+    # parameters
+    parameters: Optional[Dict[str, Any]]
+    parameters_source: str
+    final_parameters: Optional[Dict[str, Any]]
+    changes: List[Tuple[float, str, Any]]
+    resets: List[float]
+    epsilons: List[float]
+    omega: Optional[np.ndarray]
+    omega_source: str
+    diagnostics_omega: Optional[np.ndarray]
+    settle_s: float
+    spectrum: Optional[Spectrum] = None
+    stats: Dict[str, Any] = field(default_factory=dict)
+    bag_metadata_count: Optional[int] = None
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.stamps_ns * 1e-9
+
+    @property
+    def w(self) -> np.ndarray:
+        return self.columns["tip_deflection_m"]
+
+
+# --------------------------------------------------------------------------------------------
+# Numbers
+# --------------------------------------------------------------------------------------------
+
+def amplitude_spectrum(t: np.ndarray, x: np.ndarray) -> Spectrum:
+    """One-sided amplitude spectrum of ``x(t)`` (see the module docstring); NaNs are dropped."""
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    keep = np.isfinite(t) & np.isfinite(x)
+    t, x = t[keep], x[keep]
+    if t.size < 4:
+        raise ValueError("need at least 4 samples for a spectrum")
+    steps = np.diff(t)
+    dt = float(np.median(steps))
+    if not dt > 0:
+        raise ValueError("stamps do not increase")
+    uniform = bool(np.all(np.abs(steps - dt) <= 1e-6 * dt + 2e-9))
+    if uniform:
+        xs = x
+    else:
+        n = int(math.floor((t[-1] - t[0]) / dt + 1e-9)) + 1
+        xs = np.interp(t[0] + dt * np.arange(n), t, x)
+    n = xs.size
+    window = 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(n) / n)  # periodic Hann
+    spectrum = np.fft.rfft((xs - xs.mean()) * window)
+    amplitude = 2.0 * np.abs(spectrum) / window.sum()
+    amplitude[0] *= 0.5
+    if n % 2 == 0:
+        amplitude[-1] *= 0.5
+    freq = np.fft.rfftfreq(n, dt)
+    if amplitude.size < 3:
+        k, peak_hz = 0, 0.0
+    else:
+        k = int(np.argmax(amplitude[1:])) + 1
+        peak_hz = float(freq[k])
+        if 1 <= k < amplitude.size - 1 and np.all(amplitude[k - 1:k + 2] > 0):
+            a, b, c = np.log(amplitude[k - 1:k + 2])
+            den = a - 2.0 * b + c
+            if den < 0:
+                peak_hz += float(0.5 * (a - c) / den) * float(freq[1])
+    return Spectrum(freq, amplitude, dt, n, not uniform, peak_hz, float(amplitude[k]))
+
+
+def _parameter_value(value: Any) -> Any:
+    """A decoded rcl_interfaces/ParameterValue as a Python value."""
+    kind = int(value.type)
+    return {1: lambda: bool(value.bool_value), 2: lambda: int(value.integer_value),
+            3: lambda: float(value.double_value), 4: lambda: str(value.string_value),
+            5: lambda: bytes(value.byte_array_value), 6: lambda: list(value.bool_array_value),
+            7: lambda: list(value.integer_array_value), 8: lambda: list(value.double_array_value),
+            9: lambda: list(value.string_array_value)}.get(kind, lambda: None)()
+
+
+def natural_frequencies(params: Dict[str, Any]) -> np.ndarray:
+    """ω_n [rad/s] of the beam and model of ``params`` (the sim's parameter names)."""
+    from .model.modes import build_modal_model
+    from .model.params import BeamParams, Damping, ModelParams
+    beam = BeamParams(params["beam.length"], params["beam.width"], params["beam.thickness"],
+                      params["beam.youngs_modulus"], params["beam.density"], params.get("beam.tip_mass", 0.0))
+    model = ModelParams(int(params.get("model.num_modes", 5)), params.get("model.forcing", "corrected"),
+                        Damping(params.get("beam.damping_ratio", 0.0)))
+    return build_modal_model(beam, model).omega
+
+
+def _applies(name: str) -> str:
+    from .parameters import SPEC_BY_NAME
+    spec = SPEC_BY_NAME.get(name)
+    return spec.applies if spec is not None else "live"
+
+
+# --------------------------------------------------------------------------------------------
+# Reading
+# --------------------------------------------------------------------------------------------
+
+class _Decoders:
+    def __init__(self, recording: McapRecording):
+        from mcap_ros2.decoder import DecoderFactory
+        self._factory = DecoderFactory()
+        self._rec = recording
+        self._by_schema: Dict[int, Any] = {}
+
+    def decode(self, channel, data: bytes):
+        decoder = self._by_schema.get(channel.schema_id)
+        if decoder is None:
+            decoder = self._factory.decoder_for(channel.message_encoding, self._rec.schema_of(channel))
+            if decoder is None:
+                raise ValueError(f"cannot decode {channel.topic}")
+            self._by_schema[channel.schema_id] = decoder
+        return decoder(data)
+
+
+def _role(recording: McapRecording, channel) -> Optional[str]:
+    if channel.message_encoding != "cdr":
+        return None
+    type_name = recording.type_name(channel)
+    for role, (wanted_type, suffix) in _ROLES.items():
+        if type_name == wanted_type and channel.topic.endswith(suffix):
+            return role
+    return None
+
+
+def _ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def analyse(path: "str | os.PathLike[str]", settle_s: float = DEFAULT_SETTLE_S) -> RunReport:
+    """Read ``path`` once and compute everything the report shows. Raises RecordingFileError /
+    ReportError (one-line messages)."""
+    rec = McapRecording(path)
+    rec.require_ros2()
+    decoders = _Decoders(rec)
+    roles: Dict[int, Optional[str]] = {}
+    counts: Dict[str, int] = {}
+    last_sequence: Dict[str, int] = {}
+    first_sequence: Dict[str, int] = {}
+    deflection: Dict[int, float] = {}
+    position: Dict[int, float] = {}
+    joints: Dict[int, Tuple[float, float, float]] = {}
+    margins_t: List[float] = []
+    margins: List[List[float]] = []
+    diag_omega: Dict[int, float] = {}
+    param_events: List[Tuple[int, Any]] = []
+    resets: List[float] = []
+    first_log = last_log = None
+    undecodable: Dict[str, str] = {}
+
+    for channel, message in rec.messages(log_time_order=False):  # file order = causal order
+        topic = channel.topic
+        counts[topic] = counts.get(topic, 0) + 1
+        if message.sequence:
+            first_sequence.setdefault(topic, message.sequence)
+            last_sequence[topic] = message.sequence
+        log_time = message.log_time
+        first_log = log_time if first_log is None else min(first_log, log_time)
+        last_log = log_time if last_log is None else max(last_log, log_time)
+        role = roles.get(channel.id, False)
+        if role is False:
+            role = roles[channel.id] = _role(rec, channel)
+        if role is None:
+            continue
+        try:
+            msg = decoders.decode(channel, message.data)
+        except Exception as exc:  # noqa: BLE001 - a bad message must not end the report
+            undecodable.setdefault(topic, f"{type(exc).__name__}: {exc}")
+            continue
+        if role == "deflection":
+            deflection[_ns(msg.header.stamp)] = float(msg.vector.y)
+        elif role == "position":
+            position[_ns(msg.header.stamp)] = float(msg.point.y)
+        elif role == "joints":
+            def first(values):
+                return float(values[0]) if len(values) else math.nan
+            joints[_ns(msg.header.stamp)] = (first(msg.position), first(msg.velocity), first(msg.effort))
+        elif role == "margins":
+            margins_t.append(log_time * 1e-9)
+            margins.append([float(v) for v in msg.data])
+        elif role == "diagnostics":
+            found = {}
+            for status in msg.status:
+                name = str(status.name)
+                if ": mode " in name:
+                    for kv in status.values:
+                        if kv.key == "omega_n [rad/s]":
+                            try:
+                                found[int(name.rsplit(" ", 1)[1])] = float(kv.value)
+                            except ValueError:
+                                pass
+            if found:
+                diag_omega = found
+        elif role == "parameters":
+            param_events.append((log_time, msg))
+        elif role == "events":
+            if str(msg.data) == "reset":
+                resets.append(log_time * 1e-9)
+                param_events.append((log_time, "reset"))
+
+    if not deflection:
+        where = "in the readable part of this truncated file" if rec.truncated else "in the file"
+        raise ReportError(f"{rec.path}: no tip deflection (geometry_msgs/msg/Vector3Stamped on .../tip/deflection) "
+                          f"{where}; nothing to report")
+
+    stamps = np.array(sorted(set(deflection) | set(position) | set(joints)), dtype=np.int64)
+    nan = math.nan
+    columns = {
+        "tip_deflection_m": np.array([deflection.get(s, nan) for s in stamps]),
+        "tip_position_m": np.array([position.get(s, nan) for s in stamps]),
+        "stage_position_m": np.array([joints.get(s, (nan, nan, nan))[0] for s in stamps]),
+        "stage_velocity_m_s": np.array([joints.get(s, (nan, nan, nan))[1] for s in stamps]),
+        "drive_force_N": np.array([joints.get(s, (nan, nan, nan))[2] for s in stamps]),
+    }
+    order = np.argsort(np.array(margins_t), kind="stable")
+    margins_t = [margins_t[i] for i in order]
+    margins = [margins[i] for i in order]
+    width = max((len(m) for m in margins), default=0)
+    margin_array = np.full((len(margins), width), nan)
+    for i, row in enumerate(margins):
+        margin_array[i, :len(row)] = row
+
+    # Parameters: the metadata record, else the first event's new_parameters; then changes.
+    params = recorded_parameters(rec.metadata)
+    source = "the ftrm_ros.parameters metadata record"
+    changes: List[Tuple[float, str, Any]] = []
+    if params is None:
+        for _, event in param_events:
+            if event != "reset" and len(event.new_parameters):
+                params = {str(p.name): _parameter_value(p.value) for p in event.new_parameters}
+                source = "the first /parameter_events message (new_parameters)"
+                break
+    if params is None:
+        source = "not recorded"
+    final = dict(params) if params is not None else None
+    pending: Dict[str, Any] = {}
+    epsilons: List[float] = []
+
+    def note_epsilon(p):
+        if p and p.get("disturbance.amplitude", 0) and p.get("disturbance.frequency") is not None:
+            eps = float(p["disturbance.frequency"])
+            if eps > 0 and eps not in epsilons:
+                epsilons.append(eps)
+
+    note_epsilon(final)
+    for log_time, event in param_events:
+        if event == "reset":
+            if final is not None:
+                final.update(pending)
+            pending = {}
+            continue
+        for p in event.changed_parameters:
+            name, value = str(p.name), _parameter_value(p.value)
+            changes.append((log_time * 1e-9, name, value))
+            if final is None:
+                continue
+            if _applies(name) == "live":
+                final[name] = value
+            else:
+                pending[name] = value
+        note_epsilon(final)
+
+    omega = None
+    omega_source = "unknown (no parameters, no /diagnostics)"
+    diagnostics_omega = np.array([diag_omega[k] for k in sorted(diag_omega)]) if diag_omega else None
+    if final is not None and all(k in final for k in _BEAM_KEYS[:5]):
+        try:
+            omega = natural_frequencies(final)
+            omega_source = "computed from the recorded parameters (build_modal_model)"
+        except Exception as exc:  # noqa: BLE001 - odd parameters: fall back to diagnostics
+            omega_source = f"parameters did not build a model ({exc})"
+    initial_omega = None
+    if omega is not None and params is not None and any(params.get(k) != final.get(k) for k in _BEAM_KEYS):
+        try:
+            initial_omega = natural_frequencies(params)
+        except Exception:  # noqa: BLE001 - informative only
+            initial_omega = None
+    if omega is None and diagnostics_omega is not None:
+        omega, omega_source = diagnostics_omega, "read from /diagnostics (6 significant digits)"
+
+    bag_count = None
+    bag = rec.metadata.get("rosbag2", {}).get("serialized_metadata")
+    if bag:
+        try:
+            import yaml
+            bag_count = int(yaml.safe_load(bag).get("message_count"))
+        except Exception:  # noqa: BLE001 - informative only
+            bag_count = None
+
+    report = RunReport(
+        path=rec.path, truncated=rec.truncated, tail_error=rec.tail_error, library=rec.header.library,
+        profile=rec.header.profile, stamps_ns=stamps, columns=columns, counts=counts,
+        dropped={t: last_sequence[t] - first_sequence[t] + 1 - counts[t] for t in last_sequence
+                 if last_sequence[t] - first_sequence[t] + 1 - counts[t] > 0},
+        first_log_ns=first_log, last_log_ns=last_log, margins_t=np.array(margins_t), margins=margin_array,
+        parameters=params, parameters_source=source, final_parameters=final, changes=changes, resets=resets,
+        epsilons=epsilons, omega=omega, omega_source=omega_source, diagnostics_omega=diagnostics_omega,
+        settle_s=float(settle_s), bag_metadata_count=bag_count)
+    report.stats["undecodable"] = undecodable
+    report.stats["initial_omega"] = initial_omega
+    _statistics(report)
+    return report
+
+
+def _statistics(r: RunReport) -> None:
+    t, w = r.t, r.w
+    ok = np.isfinite(w)
+    tw, ww = t[ok], w[ok]
+    k = int(np.argmax(np.abs(ww)))
+    r.stats.update(peak=float(abs(ww[k])), peak_t=float(tw[k]), rms=float(np.sqrt(np.mean(ww**2))),
+                   final=float(ww[-1]), samples=int(ww.size), t0=float(tw[0]), t1=float(tw[-1]))
+    after = tw >= tw[0] + r.settle_s
+    if np.any(after):
+        j = int(np.argmax(np.abs(ww[after])))
+        r.stats.update(settled_peak=float(abs(ww[after][j])), settled_peak_t=float(tw[after][j]))
+    try:
+        r.spectrum = amplitude_spectrum(tw, ww)
+    except ValueError as exc:
+        r.stats["spectrum_error"] = str(exc)
+    force = r.columns["drive_force_N"]
+    if np.any(np.isfinite(force)):
+        r.stats["peak_force"] = float(np.nanmax(np.abs(force)))
+    stage = r.columns["stage_position_m"]
+    if np.any(np.isfinite(stage)):
+        r.stats["stage_final"] = float(stage[np.isfinite(stage)][-1])
+        r.stats["stage_travel"] = float(np.nanmax(stage) - np.nanmin(stage))
+        r.stats["stage_peak_speed"] = float(np.nanmax(np.abs(r.columns["stage_velocity_m_s"])))
+
+
+# --------------------------------------------------------------------------------------------
+# Outputs
+# --------------------------------------------------------------------------------------------
+
+def _mm(x: float) -> str:
+    return f"{x * 1e3:.4f} mm"
+
+
+def summary_text(r: RunReport, outputs: Optional[Dict[str, Path]] = None) -> str:
+    s = r.stats
+    lines = [f"ftrm_ros report: {r.path.name}"]
+    if r.truncated:
+        lines.append(f"file: {r.path} -- TRUNCATED (the recording did not finish: no summary/footer); "
+                     f"reported its readable part, up to log time {r.last_log_ns * 1e-9:.3f} s"
+                     + (f"; reading stopped: {r.tail_error}" if r.tail_error else ""))
+    else:
+        lines.append(f"file: {r.path} (complete)")
+    lines.append(f"recorded by: {r.library or '?'} (profile {r.profile})")
+    total = sum(r.counts.values())
+    duration = (r.last_log_ns - r.first_log_ns) * 1e-9 if r.first_log_ns is not None else 0.0
+    lines.append(f"simulation time: {r.first_log_ns * 1e-9:.3f} to {r.last_log_ns * 1e-9:.3f} s "
+                 f"(duration {duration:.3f} s); {total} messages read"
+                 + (f" (bag metadata: {r.bag_metadata_count})" if r.bag_metadata_count is not None else ""))
+    lines.append("messages per topic:")
+    width = max(len(t) for t in r.counts) if r.counts else 0
+    for topic in sorted(r.counts):
+        lines.append(f"  {topic:<{width}}  {r.counts[topic]}")
+    lines.append("recorder drops (gaps in sequence numbers): " + (
+        ", ".join(f"{t}: {n}" for t, n in sorted(r.dropped.items())) if r.dropped else "none"))
+    if r.stats.get("undecodable"):
+        lines.append("could not decode: " + "; ".join(f"{t} ({e})" for t, e in r.stats["undecodable"].items()))
+
+    length = (r.final_parameters or {}).get("beam.length")
+    lines.append(f"tip deflection w(L) ({s['samples']} samples, t = {s['t0']:.3f} to {s['t1']:.3f} s):")
+    lines.append(f"  peak |w|: {_mm(s['peak'])} at t = {s['peak_t']:.3f} s"
+                 + (f" ({100 * s['peak'] / length:.2f} % of L = {length:g} m)" if length else ""))
+    lines.append(f"  RMS w: {_mm(s['rms'])}; final w: {s['final'] * 1e3:+.4f} mm")
+    if "settled_peak" in s:
+        lines.append(f"  peak |w| after the {r.settle_s:g} s settling window: {_mm(s['settled_peak'])} "
+                     f"at t = {s['settled_peak_t']:.3f} s")
+    else:
+        lines.append(f"  peak |w| after the {r.settle_s:g} s settling window: n/a (the run is shorter)")
+    sp = r.spectrum
+    if sp is not None:
+        lines.append(f"spectrum of w (Hann window, {sp.samples} samples at dt = {sp.dt:g} s"
+                     + (", resampled to a uniform grid" if sp.resampled else "")
+                     + f"; resolution {sp.resolution_hz:.4f} Hz = {2 * math.pi * sp.resolution_hz:.4f} rad/s):")
+        lines.append(f"  dominant frequency: {sp.dominant_hz:.4f} Hz = {2 * math.pi * sp.dominant_hz:.4f} rad/s "
+                     f"(amplitude {_mm(sp.dominant_amplitude)})")
+    else:
+        lines.append(f"spectrum of w: n/a ({s.get('spectrum_error', 'too few samples')})")
+    if r.epsilons:
+        lines.append("  disturbance frequency eps: " + ", ".join(
+            f"{e:g} rad/s ({e / (2 * math.pi):.4f} Hz)" for e in r.epsilons))
+    if r.omega is not None:
+        lines.append("  natural frequencies omega_n [rad/s]: " + ", ".join(f"{o:.4f}" for o in r.omega)
+                     + f" ({r.omega_source})")
+        if r.stats.get("initial_omega") is not None:
+            lines.append("  before the reset that changed the beam/model: " + ", ".join(
+                f"{o:.4f}" for o in r.stats["initial_omega"]))
+        if sp is not None:
+            nyquist = math.pi / sp.dt
+            above = [f"omega_{n} = {o:.4g}" for n, o in enumerate(r.omega, start=1) if o > nyquist]
+            if above:
+                lines.append(f"  above the Nyquist frequency {nyquist:.4g} rad/s of the samples (seen aliased): "
+                             + ", ".join(above))
+        if r.diagnostics_omega is not None and r.omega is not r.diagnostics_omega:
+            n = min(r.omega.size, r.diagnostics_omega.size)
+            agree = np.allclose(r.omega[:n], r.diagnostics_omega[:n], rtol=1e-5, atol=0)
+            lines.append("  /diagnostics omega_n: " + ", ".join(f"{o:g}" for o in r.diagnostics_omega)
+                         + (" (agree)" if agree and n == r.omega.size else " (DIFFER)"))
+    else:
+        lines.append(f"  natural frequencies: {r.omega_source}")
+    if "stage_final" in s:
+        lines.append(f"stage: final position {s['stage_final']:.6g} m, travel {s['stage_travel']:.6g} m, "
+                     f"peak speed {s['stage_peak_speed']:.6g} m/s"
+                     + (f"; peak drive force {s['peak_force']:.6g} N" if "peak_force" in s else ""))
+    if r.margins.size:
+        last = r.margins[-1]
+        worst = np.nanmin(r.margins, axis=0)
+        lines.append(f"stability margins [rad/s] (last recorded, t = {r.margins_t[-1]:.3f} s; "
+                     "negative = inside the resonance band):")
+        for n, (m, lo) in enumerate(zip(last, worst), start=1):
+            state = "INSIDE the band" if m < 0 else "outside"
+            lines.append(f"  mode {n}: {m:+.4f} ({state}); minimum over the run {lo:+.4f}")
+    else:
+        lines.append("stability margins: none recorded")
+    lines.append(f"parameters at start (from {r.parameters_source}):")
+    for name, value in (r.parameters or {}).items():
+        lines.append(f"  {name} = {value!r}" if isinstance(value, str) else f"  {name} = {value}")
+    lines.append("parameter changes:" + (" none" if not r.changes else ""))
+    for t, name, value in r.changes:
+        lines.append(f"  t = {t:.3f} s: {name} := {value!r}")
+    lines.append("resets: " + (", ".join(f"t = {t:.3f} s" for t in r.resets) if r.resets else "none"))
+    if outputs:
+        lines.append("outputs: " + ", ".join(str(p) for p in outputs.values()))
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(r: RunReport, path: Path) -> None:
+    cols = [r.columns[c] for c in CSV_COLUMNS[1:]]
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f)
+        writer.writerow(CSV_COLUMNS)
+        for i, ns in enumerate(r.stamps_ns.tolist()):
+            row = [f"{ns // 1_000_000_000}.{ns % 1_000_000_000:09d}"]
+            for col in cols:
+                v = float(col[i])
+                row.append(repr(v) if math.isfinite(v) else "")
+            writer.writerow(row)
+
+
+def write_plot(r: RunReport, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(4, 1, figsize=(10, 12), constrained_layout=True)
+    t = r.t
+    title = f"{r.path.name}" + ("  [TRUNCATED: readable part only]" if r.truncated else "")
+    fig.suptitle(title)
+    ax = axes[0]
+    ax.plot(t, r.w * 1e3, lw=0.8, color="tab:blue")
+    ax.set_ylabel("tip deflection w(L) [mm]")
+    ax.set_xlabel("t [s]")
+    ax.axhline(0.0, color="0.6", lw=0.5)
+    ax.grid(alpha=0.3)
+    ax.set_title(f"peak |w| {r.stats['peak'] * 1e3:.3f} mm, RMS {r.stats['rms'] * 1e3:.3f} mm", fontsize=9)
+
+    ax = axes[1]
+    stage = r.columns["stage_position_m"]
+    ax.plot(t, stage, lw=0.8, color="tab:green")
+    ax.set_ylabel("stage position s [m]")
+    ax.set_xlabel("t [s]")
+    ax.grid(alpha=0.3)
+
+    ax = axes[2]
+    if r.margins.size:
+        for n in range(r.margins.shape[1]):
+            ax.step(r.margins_t, r.margins[:, n], where="post", lw=1.0, label=f"mode {n + 1}")
+        ax.axhline(0.0, color="k", lw=0.8)
+        ax.set_yscale("symlog", linthresh=1.0)
+        finite = r.margins[np.isfinite(r.margins)]
+        if finite.size:
+            ax.set_ylim(min(finite.min(), -1.0) * 2.0, max(finite.max(), 1.0) * 2.0)
+        ax.legend(fontsize=8, ncol=min(5, r.margins.shape[1]), loc="best")
+    else:
+        ax.text(0.5, 0.5, "no /stability/margins recorded", ha="center", va="center", transform=ax.transAxes)
+    ax.set_ylabel("margin [rad/s] (< 0: in band)")
+    ax.set_xlabel("t [s]")
+    ax.grid(alpha=0.3)
+
+    for ax in axes[:3]:
+        for k, t_reset in enumerate(r.resets):
+            ax.axvline(t_reset, color="0.4", ls="--", lw=0.8, label="reset" if k == 0 and ax is axes[0] else None)
+    if r.resets:
+        axes[0].legend(fontsize=8, loc="best")
+
+    ax = axes[3]
+    sp = r.spectrum
+    if sp is not None:
+        omega_axis = 2 * math.pi * sp.frequency_hz
+        marks = [o for o in (r.omega if r.omega is not None else []) if o <= omega_axis[-1]]
+        top = max([*marks, *r.epsilons, 2 * math.pi * sp.dominant_hz, 1.0])
+        shown = omega_axis <= min(omega_axis[-1], 1.15 * top)
+        amplitude = np.maximum(sp.amplitude[shown] * 1e3, 1e-12)
+        ax.semilogy(omega_axis[shown], amplitude, lw=0.8, color="tab:blue")
+        for n, o in enumerate(marks, start=1):
+            ax.axvline(o, color="tab:orange", ls="--", lw=0.9)
+            ax.text(o, 1.0, f" ω{n}", color="tab:orange", transform=ax.get_xaxis_transform(), va="top", fontsize=8)
+        nyquist = omega_axis[-1]
+        for n, o in enumerate(r.omega if r.omega is not None else [], start=1):
+            alias = abs(o - 2 * nyquist * round(o / (2 * nyquist)))
+            if o > nyquist and alias <= omega_axis[shown][-1]:
+                ax.axvline(alias, color="tab:orange", ls=":", lw=0.7)
+                ax.text(alias, 0.93, f" ω{n} alias", color="tab:orange", transform=ax.get_xaxis_transform(),
+                        va="top", fontsize=7)
+        for e in r.epsilons:
+            ax.axvline(e, color="tab:red", ls=":", lw=1.2)
+            ax.text(e, 0.9, " ε", color="tab:red", transform=ax.get_xaxis_transform(), va="top", fontsize=9)
+        ax.set_title(f"dominant {2 * math.pi * sp.dominant_hz:.3f} rad/s ({sp.dominant_hz:.4f} Hz), "
+                     f"resolution {sp.resolution_hz:.4f} Hz", fontsize=9)
+    ax.set_xlabel("angular frequency [rad/s]")
+    ax.set_ylabel("amplitude of w [mm]")
+    ax.grid(alpha=0.3, which="both")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_outputs(r: RunReport, out_dir: Path) -> Dict[str, Path]:
+    """Write the PNG, CSV and summary into ``out_dir`` (created); returns their paths."""
+    stem = r.path.stem
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        paths = {"png": out_dir / f"{stem}_report.png", "csv": out_dir / f"{stem}_series.csv",
+                 "summary": out_dir / f"{stem}_summary.txt"}
+        write_csv(r, paths["csv"])
+        write_plot(r, paths["png"])
+        paths["summary"].write_text(summary_text(r, paths), encoding="utf-8")
+    except OSError as exc:
+        raise ReportError(f"cannot write the report to {out_dir}: {exc.strerror or exc}") from None
+    return paths
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):
+        raise ReportError(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog=PROG, description="Plots, CSV and summary of a recorded ftrm_ros run (MCAP).")
+    parser.add_argument("file", help="the .mcap file (or a bag folder holding exactly one)")
+    parser.add_argument("--out", metavar="DIR", help="output folder (default: the recording's folder)")
+    parser.add_argument("--settle", type=float, default=DEFAULT_SETTLE_S, metavar="S",
+                        help=f"settling window left out of the 'peak after settling' [s] (default {DEFAULT_SETTLE_S:g})")
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of ``ros2 run ftrm_ros report``; ``argv`` without the program name."""
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    if "--ros-args" in args_in:  # `ros2 run` users may pass ROS arguments: they mean nothing here
+        args_in = args_in[:args_in.index("--ros-args")]
+    try:
+        args = build_parser().parse_args(args_in)
+        if not (math.isfinite(args.settle) and args.settle >= 0):
+            raise ReportError(f"--settle must be a time >= 0, got {args.settle}")
+        report = analyse(args.file, settle_s=args.settle)
+        out_dir = Path(args.out).expanduser() if args.out else report.path.parent
+        outputs = write_outputs(report, out_dir)
+    except (ReportError, RecordingFileError) as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 2
+    sys.stdout.write(summary_text(report, outputs))
+    sys.stdout.flush()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

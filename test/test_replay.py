@@ -1,0 +1,353 @@
+"""`replay`: the installed executable republishes a recording's bytes with its timing and QoS.
+
+Replays run as subprocesses in the test's own ROS domain; a probe node in that domain subscribes
+with ``raw=True`` so that it sees the very CDR bytes, compared with the file read by ``mcap``
+directly (not through ftrm_ros.mcap_io).
+"""
+import importlib
+import json
+import os
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from ament_index_python.packages import get_package_prefix
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+from mcap.writer import Writer
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from conftest import next_domain_id
+
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+                      history=HistoryPolicy.KEEP_LAST)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                     history=HistoryPolicy.KEEP_LAST)
+SYNTH_TIP_MS = [0, 100, 150, 400, 410, 420, 700, 1000]  # uneven gaps: 100, 50, 250, 10, 10, 280, 300 ms
+
+
+def executable(name):
+    return Path(get_package_prefix("ftrm_ros")) / "lib" / "ftrm_ros" / name
+
+
+def env_for(domain_id):
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    return env
+
+
+def replay(domain_id, *args, timeout=60):
+    return subprocess.run([str(executable("replay")), *map(str, args)], env=env_for(domain_id),
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def assert_schedule(arrivals, expected_s, typical=0.02, worst=0.1):
+    """Arrival times follow the expected schedule [s] up to a constant latency: the typical
+    (median) deviation within ``typical``, every one within ``worst`` (a loaded machine may
+    deschedule the replay or the probe now and then)."""
+    arrivals = np.asarray(arrivals) - arrivals[0]
+    expected_s = np.asarray(expected_s) - expected_s[0]
+    deviation = arrivals - expected_s
+    deviation -= np.median(deviation)
+    assert np.median(np.abs(deviation)) <= typical, (deviation, expected_s)
+    assert np.abs(deviation).max() <= worst, (deviation, expected_s)
+
+
+def on_the_wire(data):
+    """What a raw subscription receives for published ``data``: Fast DDS pads the serialized
+    payload with zeros to a multiple of 4 bytes (the CDR bytes themselves are unchanged)."""
+    return data + b"\0" * (-len(data) % 4)
+
+
+def msg_class(type_name):
+    pkg, ns, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+
+
+def file_messages(path):
+    """[(topic, type, log_time, data)] in file order, read with mcap's own reader."""
+    with open(path, "rb") as f:
+        return [(c.topic, s.name, m.log_time, m.data) for s, c, m in make_reader(f).iter_messages(log_time_order=False)]
+
+
+class RawProbe:
+    """Raw subscriptions on given topics; keeps (arrival monotonic time, bytes) per topic.
+
+    :meth:`replay` subscribes only once the probe's graph shows the replay's publishers, so both
+    sides are matched before the replay (``--wait-for-subscribers``) sends its first message."""
+
+    def __init__(self, ros, topics):
+        self.ros = ros
+        self.node = ros.probe("replay_probe")
+        self.topics = topics
+        self.got = {t: [] for t in topics}
+        self.event = threading.Event()
+
+    def subscribe(self, topics=None):
+        for topic in topics if topics is not None else self.topics:
+            qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=(DurabilityPolicy.TRANSIENT_LOCAL if topic == "/stability/margins"
+                                         else DurabilityPolicy.VOLATILE))
+            self.node.create_subscription(msg_class(self.topics[topic]), topic, self._cb(topic), qos, raw=True)
+
+    def _cb(self, topic):
+        def on(data):
+            self.got[topic].append((time.monotonic(), bytes(data)))
+            self.event.set()
+        return on
+
+    def data(self, topic):
+        return [d for _, d in self.got[topic]]
+
+    def replay(self, *args, published=None, timeout=60):
+        """Run the replay executable with ``args``; ``published``: the topics it will publish
+        (default: all of this probe's), the others are subscribed at once."""
+        published = list(self.topics) if published is None else list(published)
+        self.subscribe([t for t in self.topics if t not in published])
+        proc = subprocess.Popen([str(executable("replay")), *map(str, args), "--wait-for-subscribers"],
+                                env=env_for(self.ros.domain_id), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+        try:
+            self.ros.wait_for(lambda: proc.poll() is not None or all(self.node.count_publishers(t) for t in published),
+                              timeout=30, what="the replay's publishers")
+            self.subscribe(published)
+            stdout, stderr = proc.communicate(timeout=timeout)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+
+
+@pytest.fixture(scope="module")
+def sim_run(tmp_path_factory):
+    """A real recording of the default scenario: 1 s of simulated time, 100 Hz streams, run at
+    0.4 x real time so that the recorder's 1 s flushes split it into several chunks."""
+    path = tmp_path_factory.mktemp("replay") / "run.mcap"
+    proc = subprocess.run([str(executable("sim")), "--ros-args", "-p", "sim.duration:=1.0", "-p",
+                           "sim.realtime_factor:=0.4", "-p", "sim.publish_rate:=100.0", "-p", f"record.path:={path}"],
+                          env=env_for(next_domain_id()), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    return path
+
+
+def write_synthetic(path):
+    """A small recording written with McapRecorder: known, uneven log times on every kind of topic."""
+    from geometry_msgs.msg import Vector3Stamped
+    from rcl_interfaces.msg import ParameterEvent
+    from std_msgs.msg import Float64MultiArray
+    from trajectory_msgs.msg import JointTrajectoryPoint
+    from ftrm_ros.recording import McapRecorder
+    with McapRecorder(path) as rec:
+        rec.add_topic("/tip/deflection", Vector3Stamped, RELIABLE)
+        rec.add_topic("/stability/margins", Float64MultiArray, LATCHED)
+        rec.add_topic("/stage/setpoint", JointTrajectoryPoint, QoSProfile(depth=5))
+        rec.add_topic("/parameter_events", ParameterEvent, RELIABLE)
+        rec.write("/parameter_events", ParameterEvent(node="/ftrm_sim"), 1)
+        rec.write("/stability/margins", Float64MultiArray(data=[-1.0, 2.0]), 1)
+        for k, ms in enumerate(SYNTH_TIP_MS):
+            msg = Vector3Stamped()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ms * 1_000_000, 1_000_000_000)
+            msg.vector.y = 1e-3 * k
+            rec.write("/tip/deflection", msg, max(ms * 1_000_000, 1))
+            if ms == 150:
+                rec.write("/stage/setpoint", JointTrajectoryPoint(positions=[0.3]), 300_000_000)
+            if ms == 410:
+                rec.write("/stability/margins", Float64MultiArray(data=[-0.5, 2.5]), 500_000_000)
+    return path
+
+
+@pytest.fixture
+def synthetic(tmp_path):
+    return write_synthetic(tmp_path / "synthetic.mcap")
+
+
+def test_real_recording_bytes_order_and_rate(ros, sim_run):
+    """Every replayed topic: the same messages, bytes and order as the file, on the recorded time line."""
+    messages = file_messages(sim_run)
+    types = {t: ty for t, ty, _, _ in messages}
+    with open(sim_run, "rb") as f:
+        summary = make_reader(f).get_summary()
+    for channel in summary.channels.values():
+        types.setdefault(channel.topic, summary.schemas[channel.schema_id].name)
+    replayed = {t: ty for t, ty in types.items() if t not in ("/stage/setpoint", "/stage/trajectory", "/parameter_events")}
+    probe = RawProbe(ros, replayed)
+    proc = probe.replay(sim_run, "--delay", 0.2)
+    assert proc.returncode == 0, proc.stderr
+    expected_total = sum(1 for t, *_ in messages if t in replayed)
+    assert f"published {expected_total} messages" in proc.stdout
+    ros.wait_for(lambda: sum(len(v) for v in probe.got.values()) >= expected_total, event=probe.event,
+                 what="all replayed messages")
+    for topic in replayed:
+        assert probe.data(topic) == [on_the_wire(d) for t, _, _, d in messages if t == topic], topic
+    assert len(probe.data("/tip/deflection")) == 100 and len(probe.data("/beam/marker")) == 30
+    # Timing at rate 1: arrivals follow log_time (loose: the probe runs in Python on a busy machine).
+    logs = [lt for t, _, lt, _ in messages if t == "/tip/deflection"]
+    arrivals = [a for a, _ in probe.got["/tip/deflection"]]
+    assert_schedule(arrivals, np.array(logs) * 1e-9)
+
+
+def test_inter_arrival_times_follow_log_time_at_rate_2(ros, synthetic):
+    rate = 2.0
+    probe = RawProbe(ros, {"/tip/deflection": "geometry_msgs/msg/Vector3Stamped",
+                           "/stability/margins": "std_msgs/msg/Float64MultiArray"})
+    proc = probe.replay(synthetic, "--rate", rate, "--delay", 0.2)
+    assert proc.returncode == 0, proc.stderr
+    ros.wait_for(lambda: len(probe.got["/tip/deflection"]) == len(SYNTH_TIP_MS), event=probe.event)
+    arrivals = [a for a, _ in probe.got["/tip/deflection"]]
+    # Gaps of 5 to 150 ms at rate 2: each message on its log_time / 2.
+    assert_schedule(arrivals, np.array(SYNTH_TIP_MS) * 1e-3 / rate, typical=0.015)
+    span = arrivals[-1] - arrivals[0]
+    assert 0.8 * SYNTH_TIP_MS[-1] * 1e-3 / rate < span < 1.2 * SYNTH_TIP_MS[-1] * 1e-3 / rate  # not rate 1
+    # The latched topic is replayed with its recorded transient-local QoS, both values in order.
+    ros.wait_for(lambda: len(probe.got["/stability/margins"]) == 2, event=probe.event)
+
+
+def test_topic_filter_window_and_clock(ros, synthetic):
+    from rosgraph_msgs.msg import Clock
+    from rclpy.serialization import deserialize_message
+    from geometry_msgs.msg import Vector3Stamped
+    topics = {"/tip/deflection": "geometry_msgs/msg/Vector3Stamped",
+              "/stability/margins": "std_msgs/msg/Float64MultiArray",
+              "/stage/setpoint": "trajectory_msgs/msg/JointTrajectoryPoint", "/clock": "rosgraph_msgs/msg/Clock"}
+    probe = RawProbe(ros, topics)
+    proc = probe.replay(synthetic, "--topics", "/tip/deflection", "stage/setpoint", "--start", 0.12, "--end", 0.65,
+                        "--clock", 10, "--rate", 4, "--delay", 0.2,
+                        published=["/tip/deflection", "/stage/setpoint", "/clock"])
+    assert proc.returncode == 0, proc.stderr
+    assert "published 5 messages (3 /clock)" in proc.stdout
+    ros.wait_for(lambda: len(probe.got["/tip/deflection"]) == 4 and len(probe.got["/clock"]) == 3
+                 and len(probe.got["/stage/setpoint"]) == 1, event=probe.event, what="the window")
+    stamps = [deserialize_message(d, Vector3Stamped).header.stamp.nanosec // 1_000_000 for d in probe.data("/tip/deflection")]
+    assert stamps == [150, 400, 410, 420]
+    # One clock value at the first message, then whenever 0.1 s of simulation time has passed;
+    # every value is a recorded log time.
+    clocks = [deserialize_message(d, Clock).clock for d in probe.data("/clock")]
+    assert [(c.sec, c.nanosec) for c in clocks] == [(0, 150_000_000), (0, 300_000_000), (0, 400_000_000)]
+    assert probe.got["/stability/margins"] == []  # not selected (and latched: would have arrived)
+
+
+def test_truncated_recording_replays_the_readable_part(ros, sim_run, tmp_path):
+    """A copy of the recording cut in the middle of its last chunk, as a SIGKILL leaves it."""
+    with open(sim_run, "rb") as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert len(chunks) >= 2
+    cut = tmp_path / "cut.mcap"
+    data = sim_run.read_bytes()
+    cut.write_bytes(data[: chunks[-1].chunk_start_offset + chunks[-1].chunk_length // 2])
+    readable = []  # what a streaming reader gets before the error at the cut
+    with open(cut, "rb") as f:
+        try:
+            channels = {}
+            for record in StreamReader(f).records:
+                if type(record).__name__ == "Channel":
+                    channels[record.id] = record.topic
+                elif type(record).__name__ == "Message":
+                    readable.append((channels[record.channel_id], record.data))
+        except Exception:  # noqa: BLE001 - the tail is cut
+            pass
+    tips = [on_the_wire(d) for t, d in readable if t == "/tip/deflection"]
+    assert 0 < len(tips) < 100
+    probe = RawProbe(ros, {"/tip/deflection": "geometry_msgs/msg/Vector3Stamped"})
+    proc = probe.replay(cut, "--topics", "/tip/deflection", "--rate", 5, "--delay", 0.2)
+    assert proc.returncode == 0, proc.stderr
+    assert "truncated" in proc.stderr and "truncated" in proc.stdout and "Traceback" not in proc.stderr
+    ros.wait_for(lambda: len(probe.got["/tip/deflection"]) == len(tips), event=probe.event)
+    assert probe.data("/tip/deflection") == tips
+
+
+def test_foreign_and_broken_files_exit_2_with_one_line(tmp_path, capsys):
+    from ftrm_ros.replay import main
+    (tmp_path / "random.mcap").write_bytes(os.urandom(4096))
+    (tmp_path / "data.json").write_text(json.dumps({"topics": ["/tip/deflection"]}))
+    (tmp_path / "empty.mcap").write_bytes(b"")
+    (tmp_path / "magic_only.mcap").write_bytes(b"\x89MCAP0\r\n")
+    with open(tmp_path / "json_profile.mcap", "wb") as f:  # valid MCAP, but not a ROS 2 recording
+        writer = Writer(f)
+        writer.start(profile="", library="test")
+        sid = writer.register_schema("pose", "jsonschema", b"{}")
+        cid = writer.register_channel("/pose", "json", sid)
+        writer.add_message(cid, 1, b"{}", 1)
+        writer.finish()
+    # Once through the installed executable ...
+    proc = subprocess.run([str(executable("replay")), str(tmp_path / "random.mcap")], env=env_for(next_domain_id()),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "not an MCAP file" in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and proc.stdout == ""
+    # ... and every case through main(), in-process (these fail before any ROS set-up).
+    cases = {"random.mcap": "not an MCAP file", "data.json": "looks like JSON", "empty.mcap": "empty file",
+             "missing.mcap": "no such file", "magic_only.mcap": "header", "json_profile.mcap": "not 'ros2'"}
+    for name, text in cases.items():
+        assert main([str(tmp_path / name)]) == 2, name
+        err = capsys.readouterr().err
+        assert text in err and len(err.strip().splitlines()) == 1 and err.startswith("replay: error:"), (name, err)
+    assert main([str(tmp_path / "json_profile.mcap"), "--start", "2", "--end", "1"]) == 2
+    assert "after --end" in capsys.readouterr().err
+
+
+def test_unknown_schema_channel_is_skipped_with_a_warning(ros, tmp_path):
+    path = tmp_path / "mixed.mcap"
+    with open(path, "wb") as f:
+        writer = Writer(f)
+        writer.start(profile="ros2", library="test")
+        good = writer.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
+        bad = writer.register_schema("no_such_msgs/msg/Thing", "ros2msg", b"int32 x")
+        c_good = writer.register_channel("/events", "cdr", good, {"offered_qos_profiles": ""})
+        c_bad = writer.register_channel("/thing", "cdr", bad)
+        from rclpy.serialization import serialize_message
+        from std_msgs.msg import String
+        for k in range(3):
+            writer.add_message(c_good, 1 + k * 10_000_000, serialize_message(String(data=f"m{k}")), 0)
+            writer.add_message(c_bad, 1 + k * 10_000_000, b"\x00\x01\x00\x00\x07\x00\x00\x00", 0)
+        writer.finish()
+    probe = RawProbe(ros, {"/events": "std_msgs/msg/String"})
+    proc = probe.replay(path, "--delay", 0.2)
+    assert proc.returncode == 0, proc.stderr
+    assert "skipping /thing" in proc.stderr and "no_such_msgs" in proc.stderr
+    ros.wait_for(lambda: len(probe.got["/events"]) == 3, event=probe.event)
+    only_bad = tmp_path / "only_bad.mcap"
+    with open(only_bad, "wb") as f:
+        writer = Writer(f)
+        writer.start(profile="ros2", library="test")
+        cid = writer.register_channel("/thing", "cdr", writer.register_schema("no_such_msgs/msg/Thing", "ros2msg", b""))
+        writer.add_message(cid, 1, b"\x00\x01\x00\x00", 0)
+        writer.finish()
+    proc = replay(ros.domain_id, only_bad)
+    assert proc.returncode == 2 and "nothing to replay" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_sigint_ends_a_looping_replay_cleanly(ros, synthetic):
+    probe = RawProbe(ros, {"/tip/deflection": "geometry_msgs/msg/Vector3Stamped"})
+    probe.subscribe()
+    proc = subprocess.Popen([str(executable("replay")), str(synthetic), "--loop", "--rate", "4", "--delay", "0"],
+                            env=env_for(ros.domain_id), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        # Looping: more tip messages than one pass holds.
+        ros.wait_for(lambda: len(probe.got["/tip/deflection"]) > len(SYNTH_TIP_MS), event=probe.event, timeout=20,
+                     what="a second pass")
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr
+    assert "(interrupted)" in stdout and "Traceback" not in stderr
+
+
+def test_sigterm_interrupts_the_start_delay_cleanly(synthetic):
+    proc = subprocess.Popen([str(executable("replay")), str(synthetic), "--delay", "60"], env=env_for(next_domain_id()),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert "replaying" in proc.stderr.readline()  # the publishers exist: now in the 60 s delay
+        start = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr
+    assert time.monotonic() - start < 5 and "(interrupted)" in stdout and "Traceback" not in stderr
