@@ -16,10 +16,10 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message
 
 from .engine import Engine, reference_from_message
+from .mcap_io import McapRecording, RecordingFileError
 
 _VALUE_FIELDS = {1: "bool_value", 2: "integer_value", 3: "double_value", 4: "string_value"}
 
@@ -57,33 +57,30 @@ def read_run(path: str | Path) -> RecordedRun:
              "geometry_msgs/msg/Vector3Stamped": Vector3Stamped,
              "trajectory_msgs/msg/JointTrajectoryPoint": JointTrajectoryPoint,
              "trajectory_msgs/msg/JointTrajectory": JointTrajectory}
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        try:
-            for schema, channel, message in reader.iter_messages(log_time_order=False):
-                topic = channel.topic
-                cls = kinds.get(schema.name) if schema else None
-                if cls is None:
-                    continue
-                now = _node_time(message.log_time)
-                if topic == "/parameter_events":
-                    event = deserialize_message(message.data, cls)
-                    if event.new_parameters and not run.initial:
-                        run.initial = {p.name: _param_value(p) for p in event.new_parameters}
-                    if event.changed_parameters:
-                        run.changes.setdefault(now, {}).update(
-                            {p.name: _param_value(p) for p in event.changed_parameters})
-                elif topic.endswith("/events") and deserialize_message(message.data, cls).data == "reset":
-                    run.resets.add(now)
-                elif schema.name == "trajectory_msgs/msg/JointTrajectoryPoint" and topic.endswith("stage/setpoint"):
-                    run.inputs[now] = ("setpoint", deserialize_message(message.data, cls))
-                elif schema.name == "trajectory_msgs/msg/JointTrajectory" and topic.endswith("stage/trajectory"):
-                    run.inputs[now] = ("trajectory", deserialize_message(message.data, cls))
-                elif topic.endswith("tip/deflection"):
-                    msg = deserialize_message(message.data, cls)
-                    run.tip.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, msg.vector.y))
-        except Exception:  # noqa: BLE001 - a run killed mid-write ends in a partial record
-            run.truncated = True
+    with McapRecording(path) as recording:
+        recording.require_ros2()
+        for channel, message in recording.messages(log_time_order=False):
+            type_name = recording.type_name(channel)
+            cls = kinds.get(type_name)
+            if cls is None:
+                continue
+            topic = channel.topic
+            now = _node_time(message.log_time)
+            msg = deserialize_message(message.data, cls)
+            if topic == "/parameter_events":
+                if msg.new_parameters and not run.initial:
+                    run.initial = {p.name: _param_value(p) for p in msg.new_parameters}
+                if msg.changed_parameters:
+                    run.changes.setdefault(now, {}).update({p.name: _param_value(p) for p in msg.changed_parameters})
+            elif topic.endswith("/events") and msg.data == "reset":
+                run.resets.add(now)
+            elif cls is JointTrajectoryPoint and topic.endswith("stage/setpoint"):
+                run.inputs[now] = ("setpoint", msg)
+            elif cls is JointTrajectory and topic.endswith("stage/trajectory"):
+                run.inputs[now] = ("trajectory", msg)
+            elif cls is Vector3Stamped and topic.endswith("tip/deflection"):
+                run.tip.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, msg.vector.y))
+        run.truncated = recording.truncated
     if not run.initial:
         raise ValueError(f"{path}: no parameter set recorded (not an ftrm_ros sim recording?)")
     run.tip.sort()
@@ -136,7 +133,7 @@ def resimulate_and_report(path: str | Path) -> int:
     """Print the check; exit code 0 when every recorded tip deflection is reproduced exactly."""
     try:
         result = resimulate(path)
-    except (OSError, ValueError) as err:
+    except (OSError, ValueError, RecordingFileError) as err:
         print(f"re-simulation failed: {err}", file=sys.stderr)
         return 2
     verdict = "bit-exact" if result.identical else "DIFFERENT"

@@ -81,3 +81,21 @@ def test_resim_detects_a_different_model(tmp_path):
     finally:
         resim.read_run = original
     assert not result.identical and result.max_difference > 1e-6
+
+
+def test_truncated_and_foreign_files(tmp_path, capsys):
+    import subprocess
+    from test_node_process import run_env, sim_executable
+    from ftrm_ros.resim import resimulate_and_report
+    path = tmp_path / "run.mcap"
+    subprocess.run([str(sim_executable()), "--ros-args", "-p", "sim.duration:=3.0", "-p", "sim.realtime_factor:=0.0",
+                    "-p", f"record.path:={path}"], env=run_env(), check=True, capture_output=True, timeout=60)
+    cut = tmp_path / "cut.mcap"
+    data = path.read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 3])  # as if killed mid-run: no summary, a partial chunk
+    result = resimulate(cut)
+    assert result.truncated and result.identical and 0 < result.compared < 3000
+    foreign = tmp_path / "x.mcap"
+    foreign.write_bytes(b'{"not": "mcap"}')
+    assert resimulate_and_report(foreign) == 2
+    assert "not an MCAP file" in capsys.readouterr().err
