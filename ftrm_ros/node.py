@@ -71,6 +71,8 @@ MARGINS_RATE_HZ = 10.0
 DIAGNOSTICS_RATE_HZ = 1.0
 MARKER_POINTS = 21
 MAX_CATCH_UP_S = 0.25
+#: Valid inputs kept between two step boundaries (a 10 kHz flood brings ~10 per 1 ms step).
+MAX_INPUTS_PER_STEP = 1000
 FAST_BUDGET_S = 0.02
 
 _LEVEL = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN, "ERROR": DiagnosticStatus.ERROR}
@@ -130,7 +132,9 @@ class SimNode(Node):
         self._queue_lock = threading.Lock()
         self._queued_params: dict[str, Any] = {}
         self._queued_reset = False
-        self._queued_reference = None
+        self._queued_references: list = []  # every valid input since the last boundary, in order
+        self.dropped_inputs = 0
+        self.accepted_inputs = 0
         self._time_offset_ns = 0  # simulation time before the last reset
         self.paused = False
         self._queued_pause: bool | None = None
@@ -274,7 +278,12 @@ class SimNode(Node):
             self._reject(f"stage/{kind}", err)
             return
         with self._queue_lock:
-            self._queued_reference = (kind, msg, ref)
+            self.accepted_inputs += 1
+            queue = self._queued_references
+            queue.append((kind, msg, ref))
+            if len(queue) > MAX_INPUTS_PER_STEP:  # a flood: keep the newest, count the rest
+                del queue[0]
+                self.dropped_inputs += 1
 
     def _reject(self, topic: str, err: Exception) -> None:
         self.rejected_inputs += 1
@@ -312,7 +321,7 @@ class SimNode(Node):
         with self._queue_lock:
             changes, self._queued_params = self._queued_params, {}
             reset, self._queued_reset = self._queued_reset, False
-            reference, self._queued_reference = self._queued_reference, None
+            references, self._queued_references = self._queued_references, []
             pause, self._queued_pause = self._queued_pause, None
         if pause is not None and pause != self.paused:
             self.paused = pause
@@ -344,10 +353,12 @@ class SimNode(Node):
                 self._anchor()
                 self._publish_margins()
                 moved = True
-        if reference is not None:
-            kind, msg, ref = reference
-            eng.set_reference(ref.shifted(eng.time))
-            self._record(self.topic_setpoint if kind == "setpoint" else self.topic_trajectory, msg)
+        if references:
+            # Every input received since the last boundary is recorded here (so the file holds
+            # all of them); the newest takes effect, as re-simulation replays it.
+            for kind, msg, _ in references:
+                self._record(self.topic_setpoint if kind == "setpoint" else self.topic_trajectory, msg)
+            eng.set_reference(references[-1][2].shifted(eng.time))
         return moved
 
     def _run_loop(self) -> None:
@@ -528,6 +539,7 @@ class SimNode(Node):
                   "simulation_time [s]": f"{now * 1e-9:.3f}",
                   "tip_deflection_over_length": f"{abs(eng.tip_deflection) / eng.modal.beam.length:.4f}",
                   "large_deflection": str(large).lower(), "rejected_inputs": str(self.rejected_inputs),
+                  "dropped_inputs": str(self.dropped_inputs),
                   "recording": str(rec.path) if rec else "off"}
         if rec is not None:
             values.update({"recorded_messages": str(rec.messages_written), "dropped_messages": str(rec.messages_dropped),

@@ -31,7 +31,7 @@ class RecordedRun:
     initial: dict = field(default_factory=dict)
     changes: dict = field(default_factory=dict)    # node time [ns] -> {name: value}
     resets: set = field(default_factory=set)       # node times [ns]
-    inputs: dict = field(default_factory=dict)     # node time [ns] -> (kind, msg)
+    inputs: dict = field(default_factory=dict)     # node time [ns] -> [(kind, msg), …] in file order
     tip: list = field(default_factory=list)        # (stamp ns, w) of tip/deflection
     truncated: bool = False
 
@@ -75,9 +75,9 @@ def read_run(path: str | Path) -> RecordedRun:
             elif topic.endswith("/events") and msg.data == "reset":
                 run.resets.add(now)
             elif cls is JointTrajectoryPoint and topic.endswith("stage/setpoint"):
-                run.inputs[now] = ("setpoint", msg)
+                run.inputs.setdefault(now, []).append(("setpoint", msg))
             elif cls is JointTrajectory and topic.endswith("stage/trajectory"):
-                run.inputs[now] = ("trajectory", msg)
+                run.inputs.setdefault(now, []).append(("trajectory", msg))
             elif cls is Vector3Stamped and topic.endswith("tip/deflection"):
                 run.tip.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, msg.vector.y))
         run.truncated = recording.truncated
@@ -116,8 +116,8 @@ def resimulate(path: str | Path) -> Comparison:
         if now in run.resets:
             engine.reset()
             offset_ns, dt_ns = now, int(round(engine.dt * 1e9))
-        if now in run.inputs:
-            kind, msg = run.inputs[now]
+        if now in run.inputs:  # all inputs received before this boundary; the newest takes effect
+            kind, msg = run.inputs[now][-1]
             engine.set_reference(reference_from_message(kind, msg).shifted(engine.time))
         engine.step()
         now = offset_ns + engine.step_index * dt_ns

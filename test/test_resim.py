@@ -49,12 +49,14 @@ def test_live_run_with_setpoints_parameter_changes_and_reset_is_bit_exact(ros, t
     assert call(probe.create_client(Trigger, "/reset"), Trigger.Request()).success
     ros.wait_for(lambda: sim.engine.modal.beam.length == 0.5, what="reset")
     pub.publish(JointTrajectoryPoint(positions=[-0.02], velocities=[0.1]))
+    for k in range(20):  # a burst: several arrive between two step boundaries
+        pub.publish(JointTrajectoryPoint(positions=[-0.02 + 1e-4 * k]))
     step = sim.engine.step_index
     ros.wait_for(lambda: sim.engine.step_index > step + 200, what="200 more steps")
     sim.close()
 
     run = read_run(path)
-    assert len(run.inputs) >= 7 and len(run.changes) == 1 and len(run.resets) == 1, (sorted(run.inputs), run.resets, sorted(run.changes))
+    assert sum(map(len, run.inputs.values())) == sim.accepted_inputs >= 7 and len(run.changes) == 1 and len(run.resets) == 1, (sorted(run.inputs), run.resets, sorted(run.changes))
     result = resimulate(path)
     assert result.compared >= 100 and not result.truncated  # ~650 steps at 200 Hz
     assert result.identical, f"max difference {result.max_difference}"
