@@ -78,6 +78,16 @@ class RosHarness:
         self.context.try_shutdown()
 
 
+def call_service(client, request, timeout=10.0):
+    """Call a service from the test thread while the harness's executor spins; return the reply."""
+    assert client.wait_for_service(timeout_sec=timeout), f"service {client.srv_name} not available"
+    future = client.call_async(request)
+    done = threading.Event()
+    future.add_done_callback(lambda _: done.set())
+    assert done.wait(timeout), f"no reply from {client.srv_name}"
+    return future.result()
+
+
 @pytest.fixture
 def ros():
     harness = RosHarness()

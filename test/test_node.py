@@ -12,6 +12,8 @@ from ftrm_ros.model.modes import build_modal_model
 from ftrm_ros.model.params import BeamParams, ModelParams
 from ftrm_ros.model.simulate import InitialConditions
 
+from conftest import call_service
+
 EXPECTED_TOPICS = {
     "/tip/deflection": "geometry_msgs/msg/Vector3Stamped",
     "/tip/position": "geometry_msgs/msg/PointStamped",
@@ -158,14 +160,9 @@ def test_bad_inputs_are_rejected_and_outputs_stay_finite(ros):
 def set_params(probe, params, timeout=10):
     from rcl_interfaces.srv import SetParametersAtomically
     client = probe.create_client(SetParametersAtomically, "/ftrm_sim/set_parameters_atomically")
-    assert client.wait_for_service(timeout_sec=timeout)
     request = SetParametersAtomically.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
                                                           for k, v in params.items()])
-    future = client.call_async(request)
-    done = threading.Event()
-    future.add_done_callback(lambda _: done.set())
-    assert done.wait(timeout)
-    return future.result().result
+    return call_service(client, request, timeout).result
 
 
 def test_live_parameter_change_and_atomic_rejection(ros):
@@ -214,14 +211,7 @@ def test_reset_applies_pending_beam_values_and_pause_stops_time(ros):
     ros.wait_for(lambda: sim.engine.pending_reset.get("beam.length") == 0.5, what="held for reset")
     assert sim.engine.modal.beam.length == 0.575
 
-    def call(client, request):
-        assert client.wait_for_service(timeout_sec=10)
-        future = client.call_async(request)
-        done = threading.Event()
-        future.add_done_callback(lambda _: done.set())
-        assert done.wait(10)
-        return future.result()
-
+    call = call_service
     pause = probe.create_client(SetBool, "/pause")
     assert call(pause, SetBool.Request(data=True)).success
     ros.wait_for(lambda: sim.paused)

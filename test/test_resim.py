@@ -1,18 +1,8 @@
 """Re-simulation reproduces a live, setpoint-driven real-time run from its MCAP file to the bit."""
-import threading
-
 from rclpy.parameter import Parameter
 
+from conftest import call_service as call
 from ftrm_ros.resim import read_run, resimulate
-
-
-def call(client, request):
-    assert client.wait_for_service(timeout_sec=10)
-    future = client.call_async(request)
-    done = threading.Event()
-    future.add_done_callback(lambda _: done.set())
-    assert done.wait(10)
-    return future.result()
 
 
 def test_live_run_with_setpoints_parameter_changes_and_reset_is_bit_exact(ros, tmp_path):
