@@ -109,8 +109,8 @@ def measure(label: str, params: dict, seconds: float, domain: int, extra_args=()
     }
 
 
-def fast_mode(duration: float, domain: int, record: bool) -> dict:
-    params = {"sim.realtime_factor": 0.0, "sim.duration": duration}
+def fast_mode(duration: float, domain: int, record: bool, publish_rate: float = 1000.0) -> dict:
+    params = {"sim.realtime_factor": 0.0, "sim.duration": duration, "sim.publish_rate": publish_rate}
     with tempfile.TemporaryDirectory() as tmp:
         if record:
             params["record.path"] = f"{tmp}/fast.mcap"
@@ -120,7 +120,8 @@ def fast_mode(duration: float, domain: int, record: bool) -> dict:
         proc = subprocess.run(args, env=env, capture_output=True, text=True, timeout=600)
         wall = time.monotonic() - t0
     rtf_line = [line for line in proc.stdout.splitlines() if "achieved real-time factor" in line]
-    return {"config": f"fast, all topics at 1 kHz{' + recording' if record else ''}", "sim_s": duration,
+    return {"config": f"fast, all topics, streams at {publish_rate:g} Hz{' + recording' if record else ''}",
+            "sim_s": duration,
             "process_wall_s": round(wall, 2), "summary": rtf_line}
 
 
@@ -145,8 +146,11 @@ def main(argv=None) -> int:
             except RuntimeError as err:
                 results.append({"config": label, "error": str(err)})
             domain += 1
-    results.append(fast_mode(5.0 if args.quick else 20.0, domain, record=False))
-    results.append(fast_mode(5.0 if args.quick else 20.0, domain + 1, record=True))
+    fast_s = 5.0 if args.quick else 20.0
+    results.append(fast_mode(fast_s, domain, record=False))
+    results.append(fast_mode(fast_s, domain + 1, record=True))
+    results.append(fast_mode(fast_s, domain + 2, record=False, publish_rate=100.0))
+    results.append(fast_mode(fast_s, domain + 3, record=True, publish_rate=100.0))
     for r in results:
         print(json.dumps(r))
     if args.json:
