@@ -582,6 +582,9 @@ class SimNode(Node):
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``ros2 run ftrm_ros sim``; exits 0 on SIGINT/SIGTERM or at sim.duration."""
     argv = sys.argv if argv is None else argv
+    # The physics thread must get the GIL back soon after its sleep ends: with the default 5 ms
+    # switch interval a busy executor or recorder thread could hold it for a whole publish period.
+    sys.setswitchinterval(2e-4)
     rclpy.init(args=argv)
     parser = argparse.ArgumentParser(prog="sim", description="FTRM simulator node (ROS parameters via --ros-args)")
     parser.add_argument("--executor", choices=("single", "events"), default="single",
