@@ -41,7 +41,10 @@ from .parameters import SPEC_BY_NAME, validate
 MAX_POSITION = 1e3
 MAX_VELOCITY = 1e2
 MAX_ACCELERATION = 1e4
-MAX_TRAJECTORY_POINTS = 100_000
+MAX_TRAJECTORY_POINTS = 10_000
+#: A serialised stage/trajectory larger than this is refused before it is decoded (10 000 points
+#: of one joint with velocities take ~0.5 MB; decoding 10⁶ points would hold the node ~30 s).
+MAX_TRAJECTORY_BYTES = 2_000_000
 MAX_TRAJECTORY_DURATION = 1e5
 
 
@@ -144,9 +147,14 @@ def make_trajectory(t: float, joint_names: Sequence[str], times_from_start: Sequ
     if np.any(np.diff(rel) <= 0):
         raise InputError("time_from_start must increase strictly from point to point")
     width = max(len(names), 1)
+    if len(positions) != count:
+        raise InputError(f"positions has {len(positions)} rows for {count} points")
+    given = [len(v) for v in velocities]
+    have_velocity = any(given)
+    if have_velocity and (len(given) != count or any(g != width for g in given)):
+        raise InputError(f"velocities must hold {width} value(s) on every point, or be empty on all")
     pos = np.empty(count)
     vel = np.empty(count)
-    have_velocity = len(velocities) == count and all(len(v) == width for v in velocities)
     for i in range(count):
         point = positions[i]
         if len(point) != width:
@@ -199,20 +207,19 @@ class Engine:
         stepper = ModalStepper(modal.omega, modal.zeta, modal.tip_participation, c["sim.dt"], harmonics)
         return stepper, margins(modal, harmonics, c["stability.criterion"], c["stability.tolerance"]), harmonics
 
-    def check(self, changes: dict[str, Any]) -> dict[str, Any]:
-        """Validate ``changes`` against the current config plus pending reset values (raises)."""
-        merged = dict(self.config)
-        merged.update(self._pending_reset)
-        merged.update(changes)
-        candidate = validate(merged)
-        if any(SPEC_BY_NAME[n].applies == "reset" for n in changes):
-            # A beam/model change must build (e.g. forcing=paper with a tip mass is refused).
-            beam = BeamParams(candidate["beam.length"], candidate["beam.width"], candidate["beam.thickness"],
-                              candidate["beam.youngs_modulus"], candidate["beam.density"], candidate["beam.tip_mass"])
-            ModelParams(candidate["model.num_modes"], candidate["model.forcing"], Damping(candidate["beam.damping_ratio"]))
-            if candidate["model.forcing"] == "paper" and beam.tip_mass > 0:
-                raise ParameterError("model.forcing", "paper", "the printed model has no tip mass: "
-                                     "set beam.tip_mass = 0 or use 'corrected'")
+    def check(self, changes: dict[str, Any], build: bool = False) -> dict[str, Any]:
+        """Validate ``changes`` (raises ParameterError); returns the config they lead to at reset.
+
+        Both configurations that can result must be valid: the current one with the live part of
+        ``changes`` (applied at the next step) and the one after the next ``reset`` (current plus
+        pending plus all of ``changes``). With ``build`` (or when a reset parameter changes) the
+        model of the latter is built too, e.g. ``forcing: paper`` with a tip mass is refused.
+        """
+        live = {n: v for n, v in changes.items() if SPEC_BY_NAME.get(n) and SPEC_BY_NAME[n].applies == "live"}
+        validate({**self.config, **live})
+        candidate = validate({**self.config, **self._pending_reset, **changes})
+        if build or any(SPEC_BY_NAME[n].applies == "reset" for n in changes):
+            self._build(candidate)
         return candidate
 
     def apply(self, changes: dict[str, Any]) -> list[str]:

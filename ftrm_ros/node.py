@@ -41,7 +41,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
@@ -49,7 +49,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker
 
-from .engine import Engine, InputError, reference_from_message
+from .engine import MAX_TRAJECTORY_BYTES, MAX_TRAJECTORY_POINTS, Engine, InputError, reference_from_message
 from .model.errors import ParameterError
 from .parameters import SPECS, SPEC_BY_NAME
 
@@ -71,6 +71,8 @@ MARGINS_RATE_HZ = 10.0
 DIAGNOSTICS_RATE_HZ = 1.0
 MARKER_POINTS = 21
 MAX_CATCH_UP_S = 0.25
+#: A wake-up later than one publish period plus this counts as a step overrun.
+OVERRUN_S = 0.002
 #: Valid inputs kept between two step boundaries (a 10 kHz flood brings ~10 per 1 ms step).
 MAX_INPUTS_PER_STEP = 1000
 FAST_BUDGET_S = 0.02
@@ -87,8 +89,10 @@ def _descriptor(spec) -> ParameterDescriptor:
     when = {"live": "applies live, at the next step", "reset": "applies at the next reset",
             "start": "read at start-up"}[spec.applies]
     extra = "one of: " + ", ".join(spec.choices) if spec.choices else ""
+    # dynamic_typing: `ros2 param set … 30` (an integer) is accepted for a double, and a wrong type
+    # is refused by the node's own check, whose reason names the parameter and the allowed values.
     desc = ParameterDescriptor(description=f"{spec.description}{unit}; {when}", additional_constraints=extra,
-                               read_only=spec.applies == "start")
+                               read_only=spec.applies == "start", dynamic_typing=True)
     if spec.kind is float and spec.low is not None:
         desc.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high))]
     elif spec.kind is int and spec.low is not None:
@@ -139,6 +143,8 @@ class SimNode(Node):
         self.paused = False
         self._queued_pause: bool | None = None
         self.overruns = 0
+        self._overruns_reported = 0
+        self._lost_reported = 0.0
         self.lost_real_time_s = 0.0
         self.rejected_inputs = 0
         self._rtf_window: list[tuple[float, int]] = []
@@ -175,8 +181,9 @@ class SimNode(Node):
         self.topic_modes = self.pub_modes.topic_name
         self.sub_setpoint = self.create_subscription(JointTrajectoryPoint, "stage/setpoint", self._on_setpoint,
                                                      INPUT_QOS)
+        # Raw: a trajectory's size is checked on its bytes before anything is decoded.
         self.sub_trajectory = self.create_subscription(JointTrajectory, "stage/trajectory", self._on_trajectory,
-                                                       INPUT_QOS)
+                                                       INPUT_QOS, raw=True)
         self.topic_setpoint = self.sub_setpoint.topic_name
         self.topic_trajectory = self.sub_trajectory.topic_name
         #: Recorded only: the reset events, so that re-simulation can replay them.
@@ -267,7 +274,17 @@ class SimNode(Node):
     def _on_setpoint(self, msg: JointTrajectoryPoint) -> None:
         self._queue_reference("setpoint", msg)
 
-    def _on_trajectory(self, msg: JointTrajectory) -> None:
+    def _on_trajectory(self, data: bytes) -> None:
+        if len(data) > MAX_TRAJECTORY_BYTES:
+            self._reject("stage/trajectory", InputError(
+                f"message of {len(data)} bytes is larger than {MAX_TRAJECTORY_BYTES} (about "
+                f"{MAX_TRAJECTORY_POINTS} points): refused without decoding it"))
+            return
+        try:
+            msg = deserialize_message(data, JointTrajectory)
+        except Exception as err:  # noqa: BLE001 - malformed CDR from a foreign publisher
+            self._reject("stage/trajectory", InputError(f"cannot be decoded: {err}"))
+            return
         self._queue_reference("trajectory", msg)
 
     def _queue_reference(self, kind: str, msg) -> None:
@@ -292,9 +309,10 @@ class SimNode(Node):
     def _on_reset(self, request, response):
         with self._queue_lock:
             try:
-                self.engine.check(self._queued_params)  # pending values must still build together
+                self.engine.check(self._queued_params, build=True)  # pending values must build together
             except ParameterError as err:
                 response.success, response.message = False, f"reset refused: {err}"
+                self.get_logger().warning(response.message)
                 return response
             self._queued_reset = True
         response.success = True
@@ -306,7 +324,7 @@ class SimNode(Node):
         with self._queue_lock:
             self._queued_pause = bool(request.data)
         response.success = True
-        response.message = "paused" if self.paused else "running"
+        response.message = ("pausing" if request.data else "resuming") + " at the next step boundary"
         return response
 
     # -- the loop -------------------------------------------------------------------------------
@@ -318,20 +336,26 @@ class SimNode(Node):
         """
         eng = self.engine
         moved = False
+        error = None
         with self._queue_lock:
             changes, self._queued_params = self._queued_params, {}
             reset, self._queued_reset = self._queued_reset, False
             references, self._queued_references = self._queued_references, []
             pause, self._queued_pause = self._queued_pause, None
+            if changes:
+                # Under the lock: a parameter callback checking a new value must see these either
+                # still queued or already in the engine (its pending reset values), never neither.
+                try:
+                    held = eng.apply(changes)
+                except ParameterError as err:  # validated when set; defensive only
+                    error = err
         if pause is not None and pause != self.paused:
             self.paused = pause
             self._anchor()
             moved = True
         if changes:
-            try:
-                held = eng.apply(changes)
-            except ParameterError as err:  # validated when set; defensive only
-                self.get_logger().error(f"could not apply parameters: {err}")
+            if error is not None:
+                self.get_logger().error(f"could not apply parameters: {error}")
             else:
                 self._record_parameters(changed=changes)
                 if held:
@@ -397,13 +421,16 @@ class SimNode(Node):
                 self.overruns += 1
                 due = eng.step_index + int(MAX_CATCH_UP_S * rtf / eng.dt)
                 self._anchor_wall = start - (due - self._anchor_step) * eng.dt / rtf
-            elif behind > every:
-                self.overruns += 1
-            while eng.step_index < due and not self.done:
+            elif behind > every and (behind - every) * eng.dt / rtf > OVERRUN_S:
+                self.overruns += 1  # woke more than a publish period and OVERRUN_S late
+            # Bounded by wall time too: a realtime_factor the machine cannot reach shows up as lost
+            # real time at the next tick, instead of one tick computing for minutes.
+            while eng.step_index < due and not self.done and not self._stop.is_set() \
+                    and time.monotonic() - start < FAST_BUDGET_S:
                 if not self._one_step(every):
                     break
         else:
-            while time.monotonic() - start < FAST_BUDGET_S and not self.done:
+            while time.monotonic() - start < FAST_BUDGET_S and not self.done and not self._stop.is_set():
                 if not self._one_step(every):
                     break
         self._rtf_window.append((time.monotonic(), self.now_ns))
@@ -529,10 +556,14 @@ class SimNode(Node):
             st.values.append(KeyValue(key="criterion", value=mg.criterion))
             statuses.append(st)
         large = eng.large_deflection
+        recent_overruns = self.overruns - self._overruns_reported
+        self._overruns_reported = self.overruns
+        late = recent_overruns > 0 or self.lost_real_time_s > self._lost_reported
+        self._lost_reported = self.lost_real_time_s
         sim = DiagnosticStatus(name=f"{NODE_NAME}: simulator", hardware_id=NODE_NAME,
-                               level=DiagnosticStatus.WARN if (large or self.overruns) else DiagnosticStatus.OK)
+                               level=DiagnosticStatus.WARN if (large or late) else DiagnosticStatus.OK)
         sim.message = ("tip deflection above 3 % of L: past linear theory" if large else
-                       ("step overruns" if self.overruns else "running"))
+                       ("falling behind real time" if late else "running"))
         rec = self.recorder
         values = {"achieved_realtime_factor": f"{self.achieved_realtime_factor():.4f}",
                   "step_overruns": str(self.overruns), "lost_real_time [s]": f"{self.lost_real_time_s:.3f}",

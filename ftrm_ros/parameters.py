@@ -124,8 +124,9 @@ def defaults() -> dict[str, Any]:
 def validate(values: dict[str, Any]) -> dict[str, Any]:
     """Check every value and the cross-parameter rules; return a new, complete config or raise.
 
-    Unknown names raise. Cross rules: the publish period must be a whole number of steps no
-    shorter than one step, and dt must resolve the disturbance (8 steps a period).
+    Unknown names raise. Cross rules: the publish period must be no shorter than one step, dt
+    must resolve the disturbance (8 steps a period), and the stage servo must be stable on the dt
+    grid (ω_s dt ≤ 0.5).
     """
     config = defaults()
     for name, value in values.items():
@@ -137,6 +138,11 @@ def validate(values: dict[str, Any]) -> dict[str, Any]:
     if config["sim.publish_rate"] * dt > 1.0 + 1e-9:
         raise ParameterError("sim.publish_rate", config["sim.publish_rate"],
                              f"must be <= 1/sim.dt = {1.0 / dt:g} Hz")
+    servo = config["stage.servo_bandwidth"]
+    if servo * dt > 0.5:
+        raise ParameterError("stage.servo_bandwidth", servo,
+                             f"must be <= {0.5 / dt:g} rad/s for sim.dt = {dt:g} s (the explicit servo step "
+                             "is unstable beyond ω_s dt ~ 1)")
     eps = config["disturbance.frequency"]
     if config["disturbance.amplitude"] > 0 and eps * dt > 2 * math.pi / 8:
         raise ParameterError("disturbance.frequency", eps,

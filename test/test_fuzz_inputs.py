@@ -121,7 +121,7 @@ def _cumulative(steps):
 
 
 def trajectory_ok(msg) -> bool:
-    """The rule as specified (malformed velocities aside, see below)."""
+    """The rule as specified (README.md, stage/trajectory)."""
     names = list(msg.joint_names)
     if names and "stage" not in names:
         return False
@@ -136,11 +136,12 @@ def trajectory_ok(msg) -> bool:
         return False
     if not all(math.isfinite(p.positions[column]) and abs(p.positions[column]) <= MAX_POSITION for p in pts):
         return False
-    # Velocities count only when every point has one per joint, as the engine does today; the
-    # xfail test_malformed_trajectory_velocities_are_rejected_with_a_reason says what it should do.
-    if all(len(p.velocities) == width for p in pts):
-        return all(math.isfinite(p.velocities[column]) and abs(p.velocities[column]) <= MAX_VELOCITY for p in pts)
-    return True
+    # Velocities: none at all, or one per joint on every point, each finite and plausible.
+    if all(len(p.velocities) == 0 for p in pts):
+        return True
+    if any(len(p.velocities) != width for p in pts):
+        return False
+    return all(math.isfinite(p.velocities[column]) and abs(p.velocities[column]) <= MAX_VELOCITY for p in pts)
 
 
 @settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -185,7 +186,7 @@ def _engine(bandwidth: float, max_acc: float) -> Engine:
 
 
 @settings(max_examples=100, deadline=None)
-@given(valid_references(), st.sampled_from([60.0, 600.0]), st.sampled_from([50.0, 1e4]))
+@given(valid_references(), st.sampled_from([60.0, 500.0]), st.sampled_from([50.0, 1e4]))
 def test_any_accepted_reference_keeps_the_engine_finite(kind_msg, bandwidth, max_acc):
     kind, msg = kind_msg
     ref = reference_from_message(kind, msg)  # accepted by construction
@@ -217,9 +218,6 @@ def test_a_trajectory_of_a_million_points_is_rejected_by_the_engine():
         assert all(len(p.velocities) == len(p.accelerations) == len(p.effort) == 0 for p in msg.points)
 
 
-@pytest.mark.xfail(strict=True, reason="bug: make_trajectory ignores malformed velocities silently "
-                   "(have_velocity is False unless every point has one velocity per joint), so a message "
-                   "with a wrong-length or NaN velocity somewhere is accepted without a word")
 def test_malformed_trajectory_velocities_are_rejected_with_a_reason():
     with pytest.raises(InputError, match="velocit"):
         make_trajectory(0.0, ["stage"], [0.0, 1.0], [[0.0], [0.1]], [[0.1], [0.2, 0.3]])
@@ -227,9 +225,6 @@ def test_malformed_trajectory_velocities_are_rejected_with_a_reason():
         make_trajectory(0.0, ["stage"], [0.0, 1.0], [[0.0], [0.1]], [[math.nan], []])
 
 
-@pytest.mark.xfail(strict=True, reason="bug: make_trajectory raises IndexError, not InputError, when "
-                   "positions has fewer rows than time_from_start (the docstring promises InputError; "
-                   "not reachable through a ROS message, whose points carry both)")
 def test_make_trajectory_reports_mismatched_lengths_as_input_errors():
     with pytest.raises(InputError):
         make_trajectory(0.0, ["stage"], [0.0, 1.0], [[0.0]])
@@ -362,10 +357,6 @@ def test_live_node_survives_hostile_messages_and_warns_with_reasons(ros):
           f"real-time factor {simulated / wall:.3f}")
 
 
-@pytest.mark.xfail(strict=True, reason="bug: the node deserialises a whole stage/trajectory message into "
-                   "Python objects before checking its size; 120,000 points (> MAX_TRAJECTORY_POINTS) hold "
-                   "the executor for ~3 s, 10^6 points for ~35 s with ~700 MB and lost real time "
-                   "(bench/flood.py --huge-trajectory 1000000)")
 def test_oversized_trajectory_is_rejected_without_stalling_the_node(ros):
     from flood import trajectory_cdr
     from trajectory_msgs.msg import JointTrajectory

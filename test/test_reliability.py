@@ -204,8 +204,8 @@ def hostile_values(spec) -> list:
     if spec.kind is int:
         return [2.5, "5", True, [5], None, int(spec.low) - 1, int(spec.high) + 1, 2**62, -2**62]
     low, high = float(spec.low), float(spec.high)
-    values = wrong_types + [1 if not float(spec.default).is_integer() else 7,  # an int for a double
-                            math.nan, math.inf, -math.inf, 1e308, -1e308,
+    # (An integer for a double is accepted on purpose: `ros2 param set … 30` must work.)
+    values = wrong_types + [math.nan, math.inf, -math.inf, 1e308, -1e308,
                             low - max(1.0, abs(low)), high + max(1.0, abs(high)), math.nextafter(high, math.inf)]
     if low > 0:
         values += [0.0, 5e-324, -low]
@@ -213,7 +213,8 @@ def hostile_values(spec) -> list:
 
 
 # Values that also break a rule across parameters at the default configuration (dt = 1 ms).
-CROSS_RULE_VIOLATIONS = [("sim.publish_rate", 1000.5), ("disturbance.frequency", 800.0)]
+CROSS_RULE_VIOLATIONS = [("sim.publish_rate", 1000.5), ("disturbance.frequency", 800.0),
+                         ("stage.servo_bandwidth", 600.0)]
 
 
 def test_every_parameter_refuses_hostile_values_with_a_reason(ros):
@@ -348,10 +349,6 @@ def test_reset_with_bad_pending_values_never_crashes_the_node(ros):
     assert (eng.state == before[2]).all()
 
 
-@pytest.mark.xfail(strict=True, reason="bug: the reset service's guard, engine.check(queued params), "
-                   "only builds the model when the queued changes contain a reset parameter, so pending "
-                   "values that cannot build together are not checked: the reply says success ('applying "
-                   "[...]') and the reset then fails at the step boundary (logged 'reset failed, state kept')")
 def test_reset_reply_refuses_bad_pending_values(ros):
     probe = ros.probe()
     sim = start_sim(ros, **{"sim.publish_rate": 100.0, "beam.tip_mass": 0.05})
@@ -363,12 +360,6 @@ def test_reset_reply_refuses_bad_pending_values(ros):
         sim.engine._pending_reset.clear()
 
 
-@pytest.mark.xfail(strict=True, reason="bug: Engine.check validates a live change against the config "
-                   "*plus pending reset values*, but Engine.apply then validates it against the current "
-                   "config alone; with sim.dt pending, a live value only the new dt allows is accepted, "
-                   "then dropped at the step boundary ('could not apply parameters'), with every other "
-                   "change queued in the same step (sim.dt itself when both came within one step): the "
-                   "parameters read the new values, the engine never uses them")
 def test_live_change_accepted_beside_a_pending_dt_takes_effect(ros):
     probe = ros.probe()
     sim = start_sim(ros, **{"sim.publish_rate": 100.0})
@@ -381,10 +372,6 @@ def test_live_change_accepted_beside_a_pending_dt_takes_effect(ros):
                  timeout=3, what="both accepted values (sim.dt, disturbance.frequency) in the engine after the reset")
 
 
-@pytest.mark.xfail(strict=True, reason="bug: stage.servo_bandwidth x sim.dt >= 1 is accepted, but the "
-                   "servo integrated with s'' held over a step is unstable there (spectral radius > 1): "
-                   "the stage ends in a limit cycle of metres at the acceleration limit instead of at the "
-                   "setpoint; no cross rule ties the bandwidth to dt")
 @pytest.mark.parametrize("bandwidth, dt", [(2000.0, 0.001), (150.0, 0.01)])
 def test_servo_bandwidth_the_step_cannot_follow_is_refused_or_stable(bandwidth, dt):
     config = {"motion.profile": "setpoint", "stage.servo_bandwidth": bandwidth, "sim.dt": dt,
@@ -400,9 +387,6 @@ def test_servo_bandwidth_the_step_cannot_follow_is_refused_or_stable(bandwidth, 
         f"stage at {eng.stage_position0:.3f} m, {eng.stage_velocity0:.1f} m/s, 3 s after a 0.1 m setpoint"
 
 
-@pytest.mark.xfail(strict=True, reason="minor: a wrong-type value is refused by rclpy before the node's "
-                   "callback, with the reason \"Wrong parameter type, expected 'Type.DOUBLE' got "
-                   "'Type.STRING'\", which does not say which parameter of an atomic batch was wrong")
 def test_wrong_type_in_a_batch_is_named_in_the_reason(ros):
     probe = ros.probe()
     start_sim(ros, **{"sim.publish_rate": 100.0})
@@ -411,10 +395,6 @@ def test_wrong_type_in_a_batch_is_named_in_the_reason(ros):
     assert "beam.length" in result.reason, result.reason
 
 
-@pytest.mark.xfail(strict=True, reason="bug: with a realtime_factor the machine cannot reach (1000), one "
-                   "tick of the physics loop catches up 0.25 s x rtf / dt = 250,000 steps (~90 s of work) "
-                   "without looking at the clock again: lost real time is not counted or reported "
-                   "(diagnostics keep lost_real_time ~0), and close() can only wait out its 5 s join")
 def test_unattainable_realtime_factor_is_reported_as_lost_real_time(ros):
     probe = ros.probe()
     sim = start_sim(ros, **{"sim.publish_rate": 1000.0})
@@ -667,3 +647,12 @@ def test_children_use_private_domains_and_localhost_discovery(ros):
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST" == os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]
     assert 1 <= int(env["ROS_DOMAIN_ID"]) <= 200 and 1 <= ros.domain_id <= 200  # never the default 0
     assert ros.context.get_domain_id() == ros.domain_id
+
+
+def test_integer_for_a_double_parameter_is_accepted_as_its_value(ros):
+    """`ros2 param set /ftrm_sim disturbance.frequency 30` sends an integer: it must work."""
+    probe = ros.probe()
+    sim = start_sim(ros, **{"sim.publish_rate": 100.0})
+    assert set_params(probe, {"disturbance.frequency": 30}).successful
+    ros.wait_for(lambda: sim.engine.config["disturbance.frequency"] == 30.0, what="applied")
+    assert isinstance(sim.engine.config["disturbance.frequency"], float)
