@@ -113,16 +113,18 @@ def fast_mode(duration: float, domain: int, record: bool, publish_rate: float = 
     params = {"sim.realtime_factor": 0.0, "sim.duration": duration, "sim.publish_rate": publish_rate}
     with tempfile.TemporaryDirectory() as tmp:
         if record:
-            params["record.path"] = f"{tmp}/fast.mcap"
+            params["record.path"] = f"{tmp}/"  # a folder: each run gets its own file
         args = [sim_executable(), "--ros-args"] + sum((["-p", f"{k}:={v}"] for k, v in params.items()), [])
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-        t0 = time.monotonic()
-        proc = subprocess.run(args, env=env, capture_output=True, text=True, timeout=600)
-        wall = time.monotonic() - t0
-    rtf_line = [line for line in proc.stdout.splitlines() if "achieved real-time factor" in line]
+        walls = []
+        for sim_s in (0.001, duration):  # start-up and shutdown alone, then the whole run
+            run_args = [a if not a.startswith("sim.duration:=") else f"sim.duration:={sim_s}" for a in args]
+            t0 = time.monotonic()
+            subprocess.run(run_args, env=env, capture_output=True, text=True, timeout=600, check=True)
+            walls.append(time.monotonic() - t0)
     return {"config": f"fast, all topics, streams at {publish_rate:g} Hz{' + recording' if record else ''}",
-            "sim_s": duration,
-            "process_wall_s": round(wall, 2), "summary": rtf_line}
+            "sim_s": duration, "process_wall_s": round(walls[1], 2), "startup_and_shutdown_s": round(walls[0], 2),
+            "realtime_factor": round(duration / (walls[1] - walls[0]), 2)}
 
 
 def main(argv=None) -> int:
@@ -130,6 +132,7 @@ def main(argv=None) -> int:
     parser.add_argument("--seconds", type=float, default=30.0)
     parser.add_argument("--quick", action="store_true", help="5 s windows")
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--fast-only", action="store_true", help="only the as-fast-as-possible runs")
     args = parser.parse_args(argv)
     seconds = 5.0 if args.quick else args.seconds
     domain = 150 + os.getpid() % 50
@@ -140,7 +143,7 @@ def main(argv=None) -> int:
             ("1 kHz, 5 modes, recording", {"sim.publish_rate": 1000.0, "record.path": f"{tmp}/rt.mcap"}, ()),
             ("1 kHz, 5 modes, EventsExecutor", {"sim.publish_rate": 1000.0}, ("--executor", "events")),
         ]
-        for label, params, extra in configs:
+        for label, params, extra in ([] if args.fast_only else configs):
             try:
                 results.append(measure(label, params, seconds, domain, extra))
             except RuntimeError as err:
