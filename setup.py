@@ -27,7 +27,6 @@ setup(
     maintainer_email="ftrm_ros@example.org",
     description="Real-time simulator of a flexible translating robot manipulator (FTRM).",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [f"{name} = {target}" for name, target in EXECUTABLES.items()],
     },
