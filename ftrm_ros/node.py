@@ -148,6 +148,8 @@ class SimNode(Node):
         self.lost_real_time_s = 0.0
         self.rejected_inputs = 0
         self._rtf_window: list[tuple[float, int]] = []
+        self._last_tick: float | None = None
+        self._active_wall_s = 0.0
         self._setup_interfaces()
         self._shape_cache_version = -1
         self.recorder = None
@@ -158,6 +160,7 @@ class SimNode(Node):
             self._record_parameters(new=initial)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._anchor()
+        self._last_tick = self._anchor_wall  # the run's wall time counts from the anchor
         self._publish_margins()
         self.get_logger().info(self._banner())
         self._stop = threading.Event()
@@ -406,6 +409,10 @@ class SimNode(Node):
 
     def _tick(self) -> float:
         """Run what is due now; return how long to sleep [s] before the next tick."""
+        now = time.monotonic()
+        if self._last_tick is not None and not self.paused:
+            self._active_wall_s += now - self._last_tick  # wall time spent running (not paused)
+        self._last_tick = now
         if self.paused:
             self._apply_boundary()  # parameters, reset and resume still apply while paused
             return 0.01
@@ -534,7 +541,12 @@ class SimNode(Node):
         msg = _multiarray(self.engine.margins.margin, "mode")
         self._publish(self.pub_margins, self.pub_margins.topic_name, msg)
 
+    def run_realtime_factor(self) -> float:
+        """Simulated time over the wall time spent running (pauses excluded), since start-up."""
+        return self.now_ns * 1e-9 / self._active_wall_s if self._active_wall_s > 0 else 0.0
+
     def achieved_realtime_factor(self) -> float:
+        """Simulated time over wall time across the last ~100 ticks (what /diagnostics shows)."""
         if len(self._rtf_window) < 2:
             return 0.0
         (w0, s0), (w1, s1) = self._rtf_window[max(0, len(self._rtf_window) - 100)], self._rtf_window[-1]
@@ -599,7 +611,9 @@ class SimNode(Node):
                  f"tip deflection: final {eng.tip_deflection * 1e3:+.4f} mm, peak |w(L)| "
                  f"{eng.peak_tip_deflection * 1e3:.4f} mm ({100 * eng.peak_tip_deflection / eng.modal.beam.length:.2f} % of L)",
                  "margins [rad/s]: " + ", ".join(f"{m:+.3f}" for m in eng.margins.margin),
-                 f"achieved real-time factor {self.achieved_realtime_factor():.4f}, step overruns {self.overruns}"]
+                 f"achieved real-time factor {self.run_realtime_factor():.4f} over the run "
+                 f"({self.achieved_realtime_factor():.4f} lately), step overruns {self.overruns}, "
+                 f"lost real time {self.lost_real_time_s:.3f} s"]
         if eng.peak_tip_deflection > 0.03 * eng.modal.beam.length:
             lines.append("warning: the tip deflection exceeded 3 % of L, the edge of linear beam theory")
         if self.recorder is not None:
