@@ -16,8 +16,10 @@ Stage motion per ``motion.profile`` (PHYSICS.md; s = s0 + γ sin(εt + φ), Eq. 
   ±``stage.max_acceleration``. A position-only stream therefore never produces differentiation
   spikes; given velocities and accelerations feed forward.
 
-s̈0 is held over each step (exact for every profile above: constant a is constant); the harmonic
-disturbance is integrated exactly (``ModalStepper``). Inputs (setpoints, trajectories, live
+s̈0 is held over each step: exact for constant_acceleration; for the servo profiles the feedback
+law held over a step is the stage model's discretisation (stable for ω_s dt ≤ 0.5, a parameter
+rule). The harmonic disturbance is integrated exactly (``ModalStepper``); a live change of ε keeps
+its phase continuous. Inputs (setpoints, trajectories, live
 parameter changes) take effect at step boundaries only, which makes a run reproducible from the
 step indices at which its inputs were applied (re-simulation).
 """
@@ -46,6 +48,8 @@ MAX_TRAJECTORY_POINTS = 10_000
 #: of one joint with velocities take ~0.5 MB; decoding 10⁶ points would hold the node ~30 s).
 MAX_TRAJECTORY_BYTES = 2_000_000
 MAX_TRAJECTORY_DURATION = 1e5
+#: How long a setpoint's velocity/acceleration feed-forward is extrapolated [s].
+SETPOINT_HORIZON_S = 0.1
 
 
 class InputError(ValueError):
@@ -62,14 +66,27 @@ class Reference:
     accelerations: np.ndarray | None  # [m/s²] or None
 
     def at(self, t: float) -> tuple[float, float, float]:
-        """(r, ṙ, r̈) at time t: held before the first and after the last point; between points
-        linear in position (ṙ the segment slope), or cubic Hermite when velocities are given."""
+        """(r, ṙ, r̈) at time t.
+
+        A setpoint (one point) with feed-forward is extrapolated, r = p + vτ + ½aτ², for
+        τ = t − t0 up to ``SETPOINT_HORIZON_S`` and then held (no feed-forward): a stream's next
+        setpoint supersedes it long before, and a stream that stops leaves the stage at rest
+        instead of running away or settling off target. A trajectory holds its first point before
+        it and its last after it; between points r is linear in position (ṙ the segment slope), or
+        cubic Hermite when velocities are given.
+        """
         times, pos = self.times, self.positions
-        if t <= times[0] or times.size == 1:
-            k = 0
-            return float(pos[0]), self._v(k, t <= times[0] and times.size > 1), self._a(k)
+        if times.size == 1:
+            v = 0.0 if self.velocities is None else float(self.velocities[0])
+            a = 0.0 if self.accelerations is None else float(self.accelerations[0])
+            tau = min(max(t - times[0], 0.0), SETPOINT_HORIZON_S)
+            moving = t - times[0] < SETPOINT_HORIZON_S
+            return (float(pos[0] + v * tau + 0.5 * a * tau * tau),
+                    v + a * tau if moving else 0.0, a if moving else 0.0)
+        if t < times[0]:
+            return float(pos[0]), 0.0, 0.0
         if t >= times[-1]:
-            return float(pos[-1]), 0.0 if times.size > 1 else self._v(-1, False), 0.0
+            return float(pos[-1]), 0.0, 0.0
         k = int(np.searchsorted(times, t, side="right") - 1)
         h = times[k + 1] - times[k]
         u = (t - times[k]) / h
@@ -90,13 +107,6 @@ class Reference:
         """The same reference with its times moved by ``offset`` [s]."""
         return Reference(self.times + offset, self.positions, self.velocities, self.accelerations)
 
-    def _v(self, k: int, before: bool) -> float:
-        if self.velocities is None or before:
-            return 0.0
-        return float(self.velocities[k])
-
-    def _a(self, k: int) -> float:
-        return 0.0 if self.accelerations is None else float(self.accelerations[k])
 
 
 def _finite_array(name: str, values: Sequence[float], limit: float, expected_length: int | None = None) -> np.ndarray:
@@ -172,7 +182,8 @@ def reference_from_message(kind: str, msg: Any) -> Reference:
     JointTrajectory (``trajectory``) message (duck-typed: only its fields are read).
 
     Raises InputError with the reason when the message cannot be used. The node and the
-    re-simulation both go through here, then shift the result to the step it is applied at.
+    re-simulation both go through here, then hand the result to ``Engine.set_reference``, which
+    places it at the step it is applied at.
     """
     if kind == "setpoint":
         return make_setpoint(0.0, msg.positions, msg.velocities, msg.accelerations)
@@ -202,8 +213,9 @@ class Engine:
         return (modal, *self._build_stepper(modal, c))
 
     @staticmethod
-    def _build_stepper(modal: ModalModel, c: dict[str, Any]) -> tuple[ModalStepper, ModeMargins, tuple]:
-        harmonics = ((c["disturbance.amplitude"], c["disturbance.frequency"], c["disturbance.phase"]),)
+    def _build_stepper(modal: ModalModel, c: dict[str, Any], phase_offset: float = 0.0
+                       ) -> tuple[ModalStepper, ModeMargins, tuple]:
+        harmonics = ((c["disturbance.amplitude"], c["disturbance.frequency"], c["disturbance.phase"] + phase_offset),)
         stepper = ModalStepper(modal.omega, modal.zeta, modal.tip_participation, c["sim.dt"], harmonics)
         return stepper, margins(modal, harmonics, c["stability.criterion"], c["stability.tolerance"]), harmonics
 
@@ -235,7 +247,10 @@ class Engine:
             merged.update(live)
             config = validate(merged)
             if any(n.startswith(("disturbance.", "stability.")) for n in live):
-                self.stepper, self.margins, self.harmonics = self._build_stepper(self.modal, config)
+                # A new ε keeps the disturbance's phase εt + φ continuous (so s and ṡ do not jump):
+                # the engine adds (ε_old − ε_new) t to φ. γ or φ themselves change at once.
+                self._phase_offset += (self.config["disturbance.frequency"] - config["disturbance.frequency"]) * self.time
+                self.stepper, self.margins, self.harmonics = self._build_stepper(self.modal, config, self._phase_offset)
                 self.margins_version += 1
             old_profile = self.config["motion.profile"]
             self.config = config
@@ -265,19 +280,30 @@ class Engine:
         self.stage_velocity0 = c["motion.velocity"] if c["motion.profile"] == "constant_velocity" else 0.0
         self.reference: Reference | None = None
         self._hold_position = 0.0
+        self._phase_offset = 0.0
         self.peak_tip_deflection = 0.0
-        self._command = self._profile_acceleration()
 
     def _enter_profile(self, profile: str) -> None:
         if profile == "hold":
             self._hold_position = self.stage_position0
-        if profile == "setpoint" and self.reference is None:
+        if profile == "setpoint":  # start from where the stage is, not from an input seen earlier
             self.reference = Reference(np.array([self.time]), np.array([self.stage_position0]), None, None)
 
     # -- inputs -------------------------------------------------------------------------------
     def set_reference(self, reference: Reference) -> None:
-        """Track ``reference`` from the next step (only used when motion.profile is setpoint)."""
-        self.reference = reference
+        """Track ``reference`` (times relative to now) from the next step; only used while
+        motion.profile is setpoint (selecting setpoint later starts from the current position).
+
+        A trajectory whose first point lies in the future is started from the stage's current
+        position (and velocity, when the trajectory has velocities), so the stage moves to it
+        along the trajectory's own interpolation instead of jumping.
+        """
+        ref = reference.shifted(self.time)
+        if ref.times.size > 1 and ref.times[0] > self.time:
+            vel = None if ref.velocities is None else np.concatenate([[self.stage_velocity0], ref.velocities])
+            ref = Reference(np.concatenate([[self.time], ref.times]),
+                            np.concatenate([[self.stage_position0], ref.positions]), vel, None)
+        self.reference = ref
 
     # -- stepping -----------------------------------------------------------------------------
     @property
@@ -308,7 +334,6 @@ class Engine:
     def step(self) -> None:
         """Advance one dt: modal state exactly, stage with s̈0 held over the step."""
         acc = self._profile_acceleration()
-        self._command = acc
         self.state = self.stepper.step(self.state, self.time, acc, acc)
         dt = self.dt
         self.stage_position0 += self.stage_velocity0 * dt + 0.5 * acc * dt * dt

@@ -15,8 +15,8 @@ flat out. The rclpy executor (main thread) serves parameters, services and input
 callbacks only validate and queue, under a lock. This split was measured (BENCHMARKS.md): a
 1 kHz executor timer costs more CPU than the physics and publishing together.
 
-Step boundary order (also what re-simulation replays): queued parameter changes, then a queued
-``reset``, then the newest setpoint/trajectory, then one physics step. Every stamped message
+Step boundary order (also what re-simulation replays): a queued pause/resume, queued parameter
+changes, then a queued ``reset``, then the newest setpoint/trajectory, then one physics step. Every stamped message
 carries the simulation time of its step; the simulation clock keeps running across ``reset``
 (the physics' own t of Eq. 1 restarts at 0).
 """
@@ -319,8 +319,9 @@ class SimNode(Node):
                 return response
             self._queued_reset = True
         response.success = True
-        response.message = "reset at the next step boundary" + (
-            f"; applying {sorted(self.engine.pending_reset)}" if self.engine.pending_reset else "")
+        pending = sorted({**self.engine.pending_reset,
+                          **{k: v for k, v in self._queued_params.items() if SPEC_BY_NAME[k].applies == "reset"}})
+        response.message = "reset at the next step boundary" + (f"; applying {pending}" if pending else "")
         return response
 
     def _on_pause(self, request, response):
@@ -355,6 +356,7 @@ class SimNode(Node):
         if pause is not None and pause != self.paused:
             self.paused = pause
             self._anchor()
+            self._rtf_window.clear()  # the recent real-time factor must not span the pause
             moved = True
         if changes:
             if error is not None:
@@ -373,7 +375,8 @@ class SimNode(Node):
             try:
                 eng.reset()
             except ParameterError as err:
-                self.get_logger().error(f"reset failed, state kept: {err}")
+                self.get_logger().error(f"reset failed, state kept: {err} (the pending value stays pending: "
+                                        "set it again to a value that builds)")
             else:
                 self._time_offset_ns = before_ns
                 self._record(self.topic_events, String(data="reset"))
@@ -385,7 +388,7 @@ class SimNode(Node):
             # all of them); the newest takes effect, as re-simulation replays it.
             for kind, msg, _ in references:
                 self._record(self.topic_setpoint if kind == "setpoint" else self.topic_trajectory, msg)
-            eng.set_reference(references[-1][2].shifted(eng.time))
+            eng.set_reference(references[-1][2])
         return moved
 
     def _run_loop(self) -> None:
@@ -410,7 +413,7 @@ class SimNode(Node):
     def _tick(self) -> float:
         """Run what is due now; return how long to sleep [s] before the next tick."""
         now = time.monotonic()
-        if self._last_tick is not None and not self.paused:
+        if not self.paused:
             self._active_wall_s += now - self._last_tick  # wall time spent running (not paused)
         self._last_tick = now
         if self.paused:

@@ -118,7 +118,7 @@ def resimulate(path: str | Path) -> Comparison:
             offset_ns, dt_ns = now, int(round(engine.dt * 1e9))
         if now in run.inputs:  # all inputs received before this boundary; the newest takes effect
             kind, msg = run.inputs[now][-1]
-            engine.set_reference(reference_from_message(kind, msg).shifted(engine.time))
+            engine.set_reference(reference_from_message(kind, msg))
         engine.step()
         now = offset_ns + engine.step_index * dt_ns
         for w in recorded.get(now, ()):

@@ -193,7 +193,7 @@ def test_any_accepted_reference_keeps_the_engine_finite(kind_msg, bandwidth, max
     eng = copy.deepcopy(_engine(bandwidth, max_acc))  # building one takes ~0.1 s
     for _ in range(3):
         eng.step()
-    eng.set_reference(ref.shifted(eng.time))
+    eng.set_reference(ref)
     for _ in range(200):
         eng.step()
         s, sd, sdd = eng.stage()

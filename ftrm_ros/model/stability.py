@@ -46,7 +46,7 @@ class ModeMargins:
     omega: np.ndarray          # ω_n [rad/s]
     detuning: np.ndarray       # σ_n = ε − ω_n of the worst harmonic [rad/s]
     half_width: np.ndarray     # σ*_n (amplitude) or the Eq. 30 value (paper_eq30)
-    margin: np.ndarray         # |σ_n| − half_width [rad/s]; < 0 inside the band
+    margin: np.ndarray         # signed distance to the nearest band edge [rad/s]; < 0 inside
     amplification: np.ndarray  # ε²/√((ω² − ε²)² + (2ζωε)²), the base-to-tip amplification / |p|
     predicted_amplitude: np.ndarray  # W_n [m]
     worst_harmonic: np.ndarray  # index of the harmonic that gives each mode's margin
