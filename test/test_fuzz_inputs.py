@@ -32,7 +32,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ftrm_ros.engine import (MAX_ACCELERATION, MAX_POSITION, MAX_TRAJECTORY_DURATION, MAX_TRAJECTORY_POINTS,
+from ftrm_ros.engine import (SETPOINT_HORIZON_S, MAX_ACCELERATION, MAX_POSITION, MAX_TRAJECTORY_DURATION, MAX_TRAJECTORY_POINTS,
                              MAX_VELOCITY, Engine, InputError, make_trajectory,
                              reference_from_message)
 
@@ -78,7 +78,12 @@ def check_reference(ref, points: int) -> None:
     for t in grid:
         r, rd, rdd = ref.at(float(t))
         assert finite(r, rd, rdd), (t, r, rd, rdd)
-        if ref.velocities is None:  # linear interpolation stays between the points
+        if points == 1:  # a setpoint's feed-forward is extrapolated for SETPOINT_HORIZON_S only
+            v = 0.0 if ref.velocities is None else abs(ref.velocities[0])
+            a = 0.0 if ref.accelerations is None else abs(ref.accelerations[0])
+            reach = v * SETPOINT_HORIZON_S + 0.5 * a * SETPOINT_HORIZON_S**2
+            assert abs(r - ref.positions[0]) <= reach + 1e-9
+        elif ref.velocities is None:  # linear interpolation stays between the points
             assert ref.positions.min() - 1e-9 <= r <= ref.positions.max() + 1e-9
 
 
