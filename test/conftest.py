@@ -5,8 +5,15 @@ import threading
 import time
 
 import pytest
+from hypothesis import settings
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+# CI (CI=true) runs the property tests derandomised, so a submission's result is reproducible;
+# developers' runs keep exploring new examples (and the failures they find go in as tests).
+settings.register_profile("ci", derandomize=True, print_blob=True)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 # Domain ids 1..200, spread by process id so that two test runs on one machine rarely meet.
 _domain_ids = itertools.count()
