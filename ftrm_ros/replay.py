@@ -69,34 +69,22 @@ class UsageError(Exception):
     """Bad command line or nothing to replay: one line, exit status 2."""
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
-    return value
+def _number(allowed: str, accept, what: str = "a number"):
+    """An argparse type: a finite float for which ``accept(value)`` holds, else a clear error."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+        if value != value or abs(value) == float("inf") or not accept(value):
+            raise argparse.ArgumentTypeError(f"must be {allowed}, got {text}")
+        return value
+    return parse
 
 
-def _non_negative(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value >= 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
-    return value
-
-
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a time in seconds") from None
-    if value != value or abs(value) == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite time in seconds, got {text}")
-    return value
+_positive = _number("a finite number > 0", lambda v: v > 0)
+_non_negative = _number("a finite number >= 0", lambda v: v >= 0)
+_seconds = _number("a finite time in seconds", lambda v: True, what="a time in seconds")
 
 
 class _Parser(argparse.ArgumentParser):
