@@ -9,7 +9,9 @@ ODE and print the speed ratio and the accuracy of both against the closed form."
 1. Single run, the paper case (a = 0.1 m/s², γ = 1 mm, ε = 15 rad/s, w(L,0) = −1 mm,
    ẇ(L,0) = +1 mm/s in mode 1), undamped and ζ = 0.01, 10 s at dt = 1 ms, 5 modes:
    - set-up time (build_modal_model + ModalStepper), cold (first call) and warm (median);
-   - ``ModalStepper.run`` (the batch path, with and without η̇), median (and best) of 50 runs,
+   - ``ModalStepper.run`` (the batch path, a blocked scan, with and without η̇), median (and
+     best) of 50 runs, beside the per-mode complex ``lfilter`` path it replaced (the fallback for
+     heavily damped modes) timed in the same run,
      model, stepper and inputs built outside the timed region; real-time factor = 10 s / median;
      minor page faults per run (freed work arrays that glibc hands back to the kernel and the next
      run faults in again: a large, history-dependent share of a run on this VM);
@@ -164,6 +166,21 @@ def bench_single(zeta: float, repeat: int, step_repeat: int, ivp_repeat: int) ->
     run_cpu_median = float(np.median(LAST_CPU_TIMES))
     run_faults = (minor_faults() - faults0) / repeat
     run_eta_median, run_eta_times = median_time(batch_eta_only, repeat)
+
+    # The previous batch path, kept as the fallback for heavily damped modes: one complex
+    # first-order lfilter per mode (same numbers; timed here in the same run for the ratio).
+    n_modes = stepper.num_modes
+
+    def per_mode_filter():
+        eta_f, eta_dot_f = np.empty((n_modes, t.size)), np.empty((n_modes, t.size))
+        eta_f[:, 0], eta_dot_f[:, 0] = x0[:, 0], x0[:, 1]
+        v = stepper._input_basis(t, acc_start, acc_end)
+        stepper._run_complex(np.arange(n_modes), x0, v, eta_f, eta_dot_f, lfilter)
+        return eta_f, eta_dot_f
+
+    per_mode_filter()
+    filter_median, _ = median_time(per_mode_filter, repeat)
+    filter_eta, filter_eta_dot = per_mode_filter()
     eta, eta_dot = batch()
     tip = eta.sum(axis=0)
     same_as_simulate = float(np.abs(simulate(motion, DURATION, DT, modal_model=model).tip_deflection - tip).max())
@@ -182,6 +199,8 @@ def bench_single(zeta: float, repeat: int, step_repeat: int, ivp_repeat: int) ->
     # Relative to the largest |η| and |η̇| of the run.
     step_vs_batch = float(max(np.abs(x_loop[:, 0] - eta[:, nstep]).max() / np.abs(eta).max(),
                               np.abs(x_loop[:, 1] - eta_dot[:, nstep]).max() / np.abs(eta_dot).max()))
+    scan_vs_filter = float(max(np.abs(filter_eta - eta).max() / np.abs(eta).max(),
+                               np.abs(filter_eta_dot - eta_dot).max() / np.abs(eta_dot).max()))
 
     # Oracle and the generic integrator on the same 5-mode ODE.
     ref = closed_form_tip(model, t, x0)
@@ -221,6 +240,10 @@ def bench_single(zeta: float, repeat: int, step_repeat: int, ivp_repeat: int) ->
         "run_cpu_median_s": run_cpu_median,
         "rtf_cpu": DURATION / run_cpu_median,
         "run_minor_faults": run_faults,
+        "filter_median_s": filter_median,
+        "rtf_filter": DURATION / filter_median,
+        "speed_ratio_filter_over_run": filter_median / run_median,
+        "scan_vs_filter_max_diff": scan_vs_filter,
         "run_eta_only_median_s": run_eta_median,
         "run_eta_only_min_s": float(min(run_eta_times)),
         "rtf_eta_only": DURATION / run_eta_median,
@@ -529,6 +552,10 @@ def print_report(result: dict) -> None:
     row("  CPU time per run, median", "run_cpu_median_s", fmt_time)
     row("  real-time factor on CPU time", "rtf_cpu", lambda v: f"{v:10.0f}×", lambda v: v >= TARGET_RTF)
     row("  minor page faults per run", "run_minor_faults", lambda v: f"{v:10.0f}")
+    row("per-mode complex lfilter (previous path)", "filter_median_s", fmt_time)
+    row("  real-time factor", "rtf_filter", lambda v: f"{v:10.0f}×")
+    row("  speed ratio filter / run (same run)", "speed_ratio_filter_over_run", lambda v: f"{v:10.2f}×")
+    row("  max rel diff to run (η, η̇)", "scan_vs_filter_max_diff", lambda v: f"{v:10.1e}")
     row("ModalStepper.run (η only), median", "run_eta_only_median_s", fmt_time)
     row("  real-time factor", "rtf_eta_only", lambda v: f"{v:10.0f}×", lambda v: v >= TARGET_RTF)
     row("ModalStepper.step, Python loop", "step_us", lambda v: f"{v:8.2f} µs/step")

@@ -203,3 +203,82 @@ def test_trapezoidal_move_on_grid_is_exact_against_ode():
         y = sol.y[:, -1]
     for sel, ref in pieces:
         assert np.abs(run.mode_tip[:, sel] - ref).max() < 1e-8 * np.abs(run.mode_tip).max()
+
+
+def step_loop(stepper, x0, t, acc, end):
+    """The one-step path (one mat-vec per step): an independent second implementation of ``run``."""
+    x, states = x0.copy(), [x0.copy()]
+    for k in range(t.size - 1):
+        x = stepper.step(x, t[k], acc[k], end[k + 1])
+        states.append(x)
+    return np.array(states)  # (N, n, 2)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 7), steps=st.integers(1, 3000),
+       dt=st.sampled_from([1e-4, 1e-3, 5e-3]), harmonics=st.integers(0, 2), t0=st.sampled_from([0.0, 0.37]))
+def test_batch_scan_equals_the_one_step_path(seed, n, steps, dt, harmonics, t0):
+    """Every path of ``run`` (blocked scan, per-mode complex filter for heavily damped modes, real
+    filter for ζ ≥ 0.9) against the one-step map, with jumps of s̈0 on the grid, padding of the
+    last block (steps not a multiple of B) and several harmonics.
+
+    Tolerance: 1e-12 of each signal's peak, plus the grid's own rounding of the harmonic phase
+    (``step`` evaluates ε·t_k + φ at each rounded t_k, the scan ε·t_bB + φ + ε·j·dt; they differ by
+    ~ε·ulp(t), which is 0 at t0 = 0 and ~3e-13 rad for ε = 5000 rad/s near t = 0.4 s)."""
+    rng = np.random.default_rng(seed)
+    omega = np.sort(rng.uniform(5.0, 3000.0, n))
+    zeta = rng.choice([0.0, 0.01, 0.3, 0.89, 0.95, 1.0, 2.0], n)
+    harm = tuple((float(rng.uniform(1e-4, 1e-2)), float(rng.uniform(1.0, 0.7 / dt)), float(rng.uniform(0, 6)))
+                 for _ in range(harmonics))
+    stepper = ModalStepper(omega, zeta, rng.normal(size=n), dt, harm)
+    t = t0 + np.arange(steps + 1) * dt
+    acc = rng.normal(size=t.size)
+    end = acc + (rng.random(t.size) < 0.1) * rng.normal(size=t.size)  # one-sided values at jumps
+    x0 = rng.normal(size=(n, 2)) * 1e-3
+    eta, eta_dot = stepper.run(x0, t, acc, profile_acc_end=end)
+    loop = step_loop(stepper, x0, t, acc, end)
+    phase_rounding = 16 * max((h[1] for h in harm), default=0.0) * np.spacing(t[-1]) if t0 else 0.0
+    for i in range(n):  # per mode and component, relative to that signal's peak
+        # ζ ≥ 0.9 modes take the real second-order filter, whose poles crowd z = 1 as ω·dt → 0:
+        # its coefficients carry ~ε_mach/(ω dt)² relative error (documented in ``run``).
+        crowding = 10 * np.finfo(float).eps / (omega[i] * dt) ** 2 if zeta[i] >= 0.9 else 0.0
+        for got, ref in ((eta[i], loop[:, i, 0]), (eta_dot[i], loop[:, i, 1])):
+            assert np.abs(got - ref).max() <= (1e-12 + phase_rounding + crowding) * np.abs(ref).max()
+    eta_only, none = stepper.run(x0, t, acc, velocity=False, profile_acc_end=end)
+    assert none is None
+    np.testing.assert_array_equal(eta_only, eta)
+
+
+def test_each_batch_path_is_taken():
+    """The mode split of ``run`` for one block length: scanned, filtered one by one, over-damped."""
+    from ftrm_ros.model.stepper import BLOCK_MAX_DECAY, scan_block_length
+
+    dt = 1e-3
+    block = scan_block_length(10_000)
+    heavy_omega = 2.0 * BLOCK_MAX_DECAY / (0.5 * dt * (block - 1))  # ζω dt (B−1) = 2 × the limit
+    stepper = ModalStepper(np.array([15.0, 900.0, heavy_omega, 40.0]), np.array([0.0, 0.01, 0.5, 1.5]),
+                           np.ones(4), dt)
+    scanned, filtered, overdamped = stepper._mode_paths(block)
+    assert scanned.tolist() == [0, 1] and filtered.tolist() == [2] and overdamped.tolist() == [3]
+    t = np.arange(10_001) * dt
+    acc = np.sin(3.0 * t)
+    x0 = np.full((4, 2), 1e-3)
+    eta, eta_dot = stepper.run(x0, t, acc)
+    loop = step_loop(stepper, x0, t, acc, acc)
+    assert np.abs(eta - loop[:, :, 0].T).max() <= 1e-12 * np.abs(eta).max()
+    assert np.abs(eta_dot - loop[:, :, 1].T).max() <= 1e-12 * np.abs(eta_dot).max()
+
+
+def test_concurrent_batch_runs_do_not_share_work_arrays():
+    """``run`` reuses pooled work arrays; runs in threads must still give the serial answers."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    m = modal(0.01)
+    stepper = ModalStepper(m.omega, m.zeta, m.tip_participation, 1e-3, ((0.001, 15.0, 0.0),))
+    t = np.arange(20_001) * 1e-3
+    cases = [(np.full(t.size, a), InitialConditions(-1e-3 * a, 0.0).modal_state(m)) for a in np.linspace(0.1, 2.0, 8)]
+    serial = [stepper.run(x0, t, acc)[0] for acc, x0 in cases]
+    with ThreadPoolExecutor(4) as pool:
+        threaded = list(pool.map(lambda case: stepper.run(case[1], t, case[0])[0], cases * 3))
+    for k, eta in enumerate(threaded):
+        np.testing.assert_array_equal(eta, serial[k % len(cases)])

@@ -14,19 +14,27 @@ every ω dt, and has no CFL-type limit (PHYSICS.md). All gains come from one ``e
 harmonic, computed once per (ω_n, ζ_n, p_n, ε_j, dt).
 
 Two paths give the same numbers: ``ModalStepper.step`` (one step, the real-time node) and
-``ModalStepper.run`` (a whole trajectory as one second-order IIR filter per mode through
-``scipy.signal.lfilter``, in C).
+``ModalStepper.run`` (a whole trajectory at once: a blocked scan of each mode's exact recurrence
+in a few whole-array numpy/BLAS operations, see ``ModalStepper.run``).
 """
 from __future__ import annotations
 
+import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import expm
+from scipy.linalg.lapack import ztbtrs
 
 from .errors import ParameterError, check_real
 
 Harmonic = tuple[float, float, float]  # (amplitude γ [m], frequency ε [rad/s], phase φ [rad])
+
+#: A mode is filtered by the blocked scan when its decay over one block, ζω·dt·(B − 1), is at
+#: most this (so the scaled prefix sums stay far inside the double range: e^40 ≈ 2e17); heavier
+#: damped modes take the per-mode filter (``ModalStepper._run_complex``).
+BLOCK_MAX_DECAY = 40.0
 
 
 def _scaled_mode_matrix(omega: float, zeta: float) -> np.ndarray:
@@ -112,6 +120,63 @@ def check_dt(dt: float, harmonics: tuple[Harmonic, ...] = ()) -> float:
     return dt
 
 
+class _Workspace:
+    """A small thread-safe pool of the batch scan's work arrays, reused across runs.
+
+    A 10 s, 5-mode run needs ~2 MB of temporaries; allocated fresh, glibc hands them back to the
+    kernel on free (trim) and every run pays ~500 page faults (~0.5 ms, more than the arithmetic).
+    Arrays are taken out while in use (so concurrent runs never share one) and at most
+    ``max_bytes`` are kept.
+    """
+
+    def __init__(self, max_bytes: int = 64 * 2**20):
+        self._free: dict[tuple, list[np.ndarray]] = {}
+        self._bytes = 0
+        self._max_bytes = max_bytes
+        self._lock = threading.Lock()
+
+    def take(self, shape: tuple[int, ...], dtype=float) -> np.ndarray:
+        key = (shape, np.dtype(dtype).str)
+        with self._lock:
+            stack = self._free.get(key)
+            if stack:
+                array = stack.pop()
+                self._bytes -= array.nbytes
+                return array
+        return np.empty(shape, dtype=dtype)
+
+    def give(self, *arrays: np.ndarray) -> None:
+        with self._lock:
+            for array in arrays:
+                if self._bytes + array.nbytes > self._max_bytes:
+                    continue
+                self._free.setdefault((array.shape, array.dtype.str), []).append(array)
+                self._bytes += array.nbytes
+
+
+_WORKSPACE = _Workspace()
+
+
+def scan_block_length(steps: int) -> int:
+    """Block length B of the batch scan for ``steps`` steps: about √(steps/25), within [4, 32].
+
+    The scan costs ~B whole-array additions plus a chain of steps/B block starts; the optimum
+    measured for 10⁴ steps and 5 modes is near B = 20 (``bench/bench_core.py``).
+    """
+    return int(min(32, max(4, round(math.sqrt(steps / 25.0)))))
+
+
+def _write_blocks(out: np.ndarray, modes: np.ndarray, values: np.ndarray, steps: int) -> None:
+    """out[modes[r], 1 + bB + j] = values[j, r, b] for the first ``steps`` steps."""
+    block = values.shape[0]
+    full = steps // block
+    tail = steps - full * block
+    for row, i in enumerate(modes):
+        out[i, 1:1 + full * block].reshape(full, block)[...] = values[:, row, :full].T
+        if tail:
+            out[i, 1 + full * block:1 + steps] = values[:tail, row, full]
+
+
 @dataclass
 class ModalStepper:
     """Exact stepper for all modes of one modal model, one dt and one set of harmonics.
@@ -147,6 +212,7 @@ class ModalStepper:
         if jn:
             matrix[:, 2 * n + 2:] = self.harmonic_gain.transpose(0, 2, 1, 3).reshape(2 * n, 2 * jn)
         self._step_matrix = matrix
+        self._scan_cache: dict = {}  # blocked-scan constants per (block length, modes)
 
     @property
     def num_modes(self) -> int:
@@ -186,38 +252,50 @@ class ModalStepper:
             velocity: bool = True, profile_acc_end: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         """Whole trajectory on the uniform grid ``t`` (t[k] = t[0] + k dt): η (n, N) and η̇ (n, N).
 
-        The recurrence x_{k+1} = Φ x_k + f_k runs in C through ``scipy.signal.lfilter``:
+        Under-damped modes (ζ < 0.9) are advanced in the eigenbasis of A: with μ = ω(−ζ + i√(1−ζ²))
+        and the eigenvector (1, μ), the complex coordinate z = (μ̄η − η̇)/(μ̄ − μ) obeys the
+        first-order recurrence z_{k+1} = p z_k + w·f_k with p = e^{μ dt} and w = (μ̄, −1)/(μ̄ − μ),
+        and η = 2 Re z, η̇ = 2 Re(μz). The pole sits exactly on its circle, so rounding does not
+        grow as ω dt → 0 (as it does for a real second-order filter whose poles crowd z = 1).
 
-        - under-damped modes (ζ < 0.9), in the eigenbasis of A: with μ = ω(−ζ + i√(1−ζ²)) and the
-          eigenvector (1, μ), the complex coordinate z = (μ̄η − η̇)/(μ̄ − μ) obeys the first-order
-          recurrence z_{k+1} = e^{μ dt} z_k + w·f_k, w = (μ̄, −1)/(μ̄ − μ), and η = 2 Re z,
-          η̇ = 2 Re(μz). One complex pass gives both outputs, and the pole sits exactly on its
-          circle, so rounding does not grow with ω dt → 0 as it does for a real second-order
-          filter whose poles crowd z = 1;
-        - the others (ζ ≥ 0.9, where the eigenvectors merge) as a real second-order filter with
-          Φ's characteristic polynomial z² + a1 z + a2: y_k + a1 y_{k−1} + a2 y_{k−2} =
-          f_c,k−1 − Φ_oo f_c,k−2 + Φ_co f_o,k−2 (c the output component, o the other).
+        The recurrence is scanned in blocks of B steps (``_run_blocked``): inside a block,
+        z_{bB+j+1} = p^j (p c_b + Σ_{i≤j} p^{−i} d_{bB+i}) with c_b = z_{bB}, so each block is a
+        prefix sum of pre-scaled inputs (the scale p^{−i} is folded into the gains, and the
+        harmonics enter as e^{iθ} at the block start, so no per-sample sin/cos is needed); the
+        block starts follow the short recurrence c_{b+1} = p^B c_b + p^{B−1} Σ_j p^{−j} d_{bB+j},
+        solved as one bidiagonal system (LAPACK ``ztbtrs``). Everything is a handful of whole-array
+        numpy/BLAS operations over all modes at once. Modes too damped for the scaled sums
+        (ζω·dt·(B − 1) > ``BLOCK_MAX_DECAY``) take one complex ``lfilter`` each instead, and
+        modes with ζ ≥ 0.9 (where the eigenvectors merge) a real second-order filter with Φ's
+        characteristic polynomial z² + a1 z + a2: y_k + a1 y_{k−1} + a2 y_{k−2} =
+        f_c,k−1 − Φ_oo f_c,k−2 + Φ_co f_o,k−2 (c the output component, o the other); its poles
+        crowd z = 1 as ω dt → 0, so those modes carry ~ε_mach/(ω dt)² relative rounding.
         """
-        from scipy.signal import lfilter  # imported here: scipy.signal costs ~1 s of start-up
-
         t = np.asarray(t, dtype=float)
         n, nsteps = self.num_modes, t.size
         x0 = np.asarray(initial_state, dtype=float)
         eta = np.empty((n, nsteps))
         eta[:, 0] = x0[:, 0]
-        eta_dot = np.empty((n, nsteps))
-        eta_dot[:, 0] = x0[:, 1]
+        eta_dot = np.empty((n, nsteps)) if velocity else None
+        if velocity:
+            eta_dot[:, 0] = x0[:, 1]
         if nsteps > 1:
             acc = np.asarray(profile_acc, dtype=float)
             end = acc if profile_acc_end is None else np.asarray(profile_acc_end, dtype=float)
-            v = self._input_basis(t, acc, end)  # (q, N−1): f_k = G v_k
-            under = self.zeta < 0.9
-            if under.any():
-                self._run_complex(np.flatnonzero(under), x0, v, eta, eta_dot, lfilter)
-            for i in np.flatnonzero(~under):
-                f = self._step_matrix[2 * i:2 * i + 2, 2 * n:] @ v  # (2, N−1)
-                self._run_real(i, x0[i], f, eta[i], eta_dot[i], lfilter)
-        return eta, (eta_dot if velocity else None)
+            block = scan_block_length(nsteps - 1)
+            scanned, filtered, overdamped = self._mode_paths(block)
+            if scanned.size:
+                self._run_blocked(scanned, block, x0, t, acc, end, eta, eta_dot)
+            if filtered.size or overdamped.size:
+                from scipy.signal import lfilter  # imported here: scipy.signal costs ~1 s of start-up
+                v = self._input_basis(t, acc, end)  # (q, N−1): f_k = G v_k
+                rest_dot = np.empty((n, nsteps)) if eta_dot is None else eta_dot
+                if filtered.size:
+                    self._run_complex(filtered, x0, v, eta, rest_dot, lfilter)
+                for i in overdamped:
+                    f = self._step_matrix[2 * i:2 * i + 2, 2 * n:] @ v  # (2, N−1)
+                    self._run_real(i, x0[i], f, eta[i], rest_dot[i], lfilter)
+        return eta, eta_dot
 
     def _input_basis(self, t: np.ndarray, acc: np.ndarray, end: np.ndarray) -> np.ndarray:
         """v_k = (s̈0_k, s̈0end_{k+1}, sin θ_jk, cos θ_jk …) for the steps k = 0 … N−2, (q, N−1)."""
@@ -229,6 +307,124 @@ class ModalStepper:
             np.sin(theta, out=v[2::2])
             np.cos(theta, out=v[3::2])
         return v
+
+    def _mode_paths(self, block: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Mode indices (scanned, filtered one by one, over-damped) for block length B (``run``)."""
+        paths = self._scan_cache.get(("paths", block))
+        if paths is None:
+            under = self.zeta < 0.9
+            scanned = under & (self.zeta * self.omega * self.dt * (block - 1) <= BLOCK_MAX_DECAY)
+            paths = (np.flatnonzero(scanned), np.flatnonzero(under & ~scanned), np.flatnonzero(~under))
+            self._scan_cache[("paths", block)] = paths
+        return paths
+
+    def _scan_tables(self, modes: np.ndarray, block: int) -> dict:
+        """Constants of the blocked scan for ``modes`` and block length B (cached per stepper)."""
+        key = (block, modes.tobytes())
+        tables = self._scan_cache.get(key)
+        if tables is not None:
+            return tables
+        n, dt = self.num_modes, self.dt
+        omega, zeta = self.omega[modes], self.zeta[modes]
+        mu = omega * (-zeta + 1j * np.sqrt(1.0 - zeta * zeta))
+        mub = mu.conjugate()
+        gain = self._step_matrix[:, 2 * n:].reshape(n, 2, -1)[modes]  # G (m, 2, q)
+        # 2w·G: the factor 2 of η = 2 Re z is carried through, so η = Re(p^j S) below.
+        weights = 2.0 * (mub[:, None] * gain[:, 0] - gain[:, 1]) / (mub - mu)[:, None]  # (m, q)
+        j = np.arange(block)
+        pole = np.exp(mu * dt)
+        # p^j as powers of the rounded pole (not e^{μ j dt}): the scan then follows the same
+        # per-step rotation as ``step`` and the per-mode filter, instead of drifting from them by
+        # ~ε_mach·ω·dt per step (which would be closer to the exact solution, but not to ``step``).
+        powers = np.ones((block, m := modes.size), dtype=complex)
+        powers[1:] = pole
+        rotation = np.cumprod(powers, axis=0)  # p^j (B, m)
+        inverse = 1.0 / rotation  # p^{−j}
+        scaled = inverse[:, :, None] * weights[None]  # (B, m, q) on (s̈0_k, s̈0end_{k+1}, …)
+        for h, frequency in enumerate(self._frequencies):
+            # Harmonic h at step bB + j: θ = θ_b + εj·dt, so (sin θ, cos θ) = R_j (cos θ_b, sin θ_b)
+            # and its columns multiply (cos θ_b, sin θ_b), the same for every j of block b.
+            sin_j, cos_j = np.sin(frequency * dt * j)[:, None], np.cos(frequency * dt * j)[:, None]
+            w_sin, w_cos = weights[None, :, 2 + 2 * h], weights[None, :, 3 + 2 * h]
+            scaled[:, :, 2 + 2 * h] = inverse * (w_sin * sin_j + w_cos * cos_j)
+            scaled[:, :, 3 + 2 * h] = inverse * (w_sin * cos_j - w_cos * sin_j)
+        tables = {
+            "mu": mu,
+            "pole": pole,
+            "pole_block": rotation[-1] * pole,
+            "pole_last": rotation[-1].copy(),
+            "gains": np.ascontiguousarray(np.concatenate([scaled.real, scaled.imag], axis=1)),  # (B, 2m, q)
+            "rotation": rotation[:, :, None].copy(),
+            "rotation_velocity": (mu[None, :] * rotation)[:, :, None].copy(),
+            "bands": {},
+        }
+        if len(self._scan_cache) >= 8:
+            self._scan_cache.clear()
+        self._scan_cache[key] = tables
+        return tables
+
+    def _run_blocked(self, modes: np.ndarray, block: int, x0: np.ndarray, t: np.ndarray, acc: np.ndarray,
+                     end: np.ndarray, eta: np.ndarray, eta_dot: np.ndarray | None) -> None:
+        """η, η̇ of the under-damped ``modes`` by the blocked scan described in ``run``."""
+        tables = self._scan_tables(modes, block)
+        m, nblocks = modes.size, -(-(t.size - 1) // block)
+        basis = _WORKSPACE.take((block, tables["gains"].shape[2], nblocks))  # inputs of step bB + j at [j, :, b]
+        drive = _WORKSPACE.take((block, 2 * m, nblocks))
+        sums = _WORKSPACE.take((block, m, nblocks), complex)
+        try:
+            self._scan(tables, modes, block, x0, t, acc, end, eta, eta_dot, basis, drive, sums)
+        finally:
+            _WORKSPACE.give(basis, drive, sums)
+
+    def _scan(self, tables: dict, modes: np.ndarray, block: int, x0: np.ndarray, t: np.ndarray,
+              acc: np.ndarray, end: np.ndarray, eta: np.ndarray, eta_dot: np.ndarray | None,
+              basis: np.ndarray, drive: np.ndarray, sums: np.ndarray) -> None:
+        """The scan itself, in the work arrays ``basis`` (B, q, nb), ``drive`` (B, 2m, nb), ``sums``."""
+        m, steps = modes.size, t.size - 1
+        nblocks = -(-steps // block)
+        length = nblocks * block
+        gains = tables["gains"]
+        if length == steps:
+            start_acc, end_acc = acc[:-1], end[1:]
+        else:  # zero-padded last block; its extra outputs are dropped
+            start_acc, end_acc = np.zeros(length), np.zeros(length)
+            start_acc[:steps], end_acc[:steps] = acc[:-1], end[1:]
+        basis[:, 0, :] = start_acc.reshape(nblocks, block).T
+        basis[:, 1, :] = end_acc.reshape(nblocks, block).T
+        for h, (frequency, phase) in enumerate(zip(self._frequencies, self._phases)):
+            theta = frequency * t[:steps:block] + phase
+            basis[:, 2 + 2 * h, :] = np.cos(theta)
+            basis[:, 3 + 2 * h, :] = np.sin(theta)
+        np.matmul(gains, basis, out=drive)  # (B, 2m, nb): Re and Im of p^{−j}·2w·f_{bB+j}
+        # Block starts: c_0 = 2 z_0, c_{b+1} = p^B c_b + p^{B−1} Σ_j drive[j, b].
+        total = drive.sum(axis=0)
+        mu = tables["mu"]
+        rhs = np.empty((m, nblocks), dtype=complex)
+        rhs[:, 0] = 2.0 * (mu.conjugate() * x0[modes, 0] - x0[modes, 1]) / (mu.conjugate() - mu)
+        np.multiply(total[:m, :-1] + 1j * total[m:, :-1], tables["pole_last"][:, None], out=rhs[:, 1:])
+        bands = tables["bands"].get(nblocks)
+        if bands is None:  # unit lower-bidiagonal, one chain of nb unknowns per mode
+            bands = np.ones((2, m, nblocks), dtype=complex)
+            bands[1] = -tables["pole_block"][:, None]
+            bands[1, :, -1] = 0.0
+            bands = bands.reshape(2, -1)
+            tables["bands"] = {nblocks: bands}
+        starts, info = ztbtrs(bands, rhs.reshape(-1), uplo="L", diag="U")
+        if info != 0:  # pragma: no cover - a unit-diagonal triangular solve cannot be singular
+            raise FloatingPointError(f"ztbtrs failed (info={info})")
+        entry = tables["pole"][:, None] * starts.reshape(m, nblocks)  # p c_b
+        drive[0, :m] += entry.real
+        drive[0, m:] += entry.imag
+        for j in range(1, block):  # prefix sums over each block
+            np.add(drive[j], drive[j - 1], out=drive[j])
+        sums.real = drive[:, :m]
+        sums.imag = drive[:, m:]
+        product = drive.reshape(-1).view(complex).reshape(block, m, nblocks)  # drive's memory, no longer needed
+        np.multiply(tables["rotation"], sums, out=product)  # 2 z = p^j S
+        _write_blocks(eta, modes, product.real, steps)
+        if eta_dot is not None:
+            np.multiply(tables["rotation_velocity"], sums, out=product)  # 2 μ z
+            _write_blocks(eta_dot, modes, product.real, steps)
 
     def _run_complex(self, modes: np.ndarray, x0: np.ndarray, v: np.ndarray, eta: np.ndarray,
                      eta_dot: np.ndarray, lfilter) -> None:
