@@ -239,7 +239,9 @@ class Probe:
     def _on_diag(self, msg):
         for status in msg.status:
             if status.name.endswith("simulator"):
-                self.diagnostics.append((time.monotonic(), {kv.key: kv.value for kv in status.values}))
+                values = {kv.key: kv.value for kv in status.values}
+                values["_message"] = status.message
+                self.diagnostics.append((time.monotonic(), values))
                 self.event.set()
 
     def wait_for(self, predicate, timeout: float, what: str, alive=None):

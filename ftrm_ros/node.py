@@ -23,6 +23,7 @@ carries the simulation time of its step; the simulation clock keeps running acro
 from __future__ import annotations
 
 import argparse
+import collections
 import json
 import math
 import sys
@@ -76,6 +77,106 @@ OVERRUN_S = 0.002
 #: Valid inputs kept between two step boundaries (a 10 kHz flood brings ~10 per 1 ms step).
 MAX_INPUTS_PER_STEP = 1000
 FAST_BUDGET_S = 0.02
+#: Messages waiting for the publisher thread (~50 ms of output at 1 kHz): past this the oldest
+#: are dropped and counted (real time: live streams stay fresh, latency bounded), or the physics
+#: thread waits for room (as fast as possible, where no message may be lost).
+OUTBOX_CAPACITY = 256
+#: Wake the publisher thread once this many messages are waiting (besides once a tick).
+OUTBOX_BATCH = 64
+
+
+class Outbox:
+    """Publishes on its own thread the CDR bytes the physics thread hands over (``SimNode._publish``).
+
+    A publish can stall in the middleware for long stretches: after a subscriber process is
+    SIGKILLed, Fast DDS re-creates its dead shared-memory port on every send until the dead
+    participant's lease expires (20 s by default), and a publish then takes ~110 µs instead of
+    ~17 µs (``bench`` note in RELIABILITY.md). rclpy releases the GIL while it publishes, so with
+    the publishes on this thread the physics loop keeps real time through it. FIFO, so every
+    topic keeps its order; bounded by ``capacity``: in real time the oldest waiting message is
+    dropped and counted (``dropped``), with ``block=True`` (as fast as possible) ``put`` waits.
+    """
+
+    def __init__(self, logger, capacity: int = OUTBOX_CAPACITY, batch: int = OUTBOX_BATCH):
+        self._pending: collections.deque = collections.deque()
+        self._cond = threading.Condition()
+        self._capacity = capacity
+        self._batch = batch
+        self._closing = False
+        self._busy = False
+        self._logger = logger
+        self.dropped = 0
+        self.published = 0
+        self.errors = 0
+        self.last_error: str = ""
+        self._thread = threading.Thread(target=self._run, name="ftrm-publisher", daemon=True)
+        self._thread.start()
+
+    def put(self, publisher, data: bytes, *, block: bool = False, kick: bool = False) -> None:
+        with self._cond:
+            while block and len(self._pending) >= self._capacity and not self._closing \
+                    and self._thread.is_alive():
+                self._cond.notify()
+                self._cond.wait(0.1)
+            if len(self._pending) >= self._capacity:
+                self._pending.popleft()
+                self.dropped += 1
+            self._pending.append((publisher, data))
+            if kick or len(self._pending) >= self._batch:
+                self._cond.notify()
+
+    def kick(self) -> None:
+        """Wake the publisher thread if anything waits (once a tick, from the physics thread)."""
+        with self._cond:
+            if self._pending:
+                self._cond.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while not self._pending and not self._closing:
+                    self._cond.wait()
+                if not self._pending:
+                    return
+                batch = list(self._pending)
+                self._pending.clear()
+                self._busy = True
+                self._cond.notify_all()  # a blocked ``put`` has room again
+            try:
+                self._publish_batch(batch)
+            finally:
+                with self._cond:
+                    self._busy = False
+
+    def _publish_batch(self, batch: list) -> None:
+        for publisher, data in batch:
+            try:
+                publisher.publish(data)
+                self.published += 1
+            except Exception as exc:  # noqa: BLE001 - counted and reported, never fatal
+                self.errors += 1
+                self.last_error = f"{type(exc).__name__}: {exc}"
+                if self.errors == 1 and not self._closing:
+                    self._logger.warning(f"publishing failed (counted in diagnostics): {self.last_error}")
+
+    @property
+    def pending(self) -> int:
+        return len(self._pending)
+
+    @property
+    def idle(self) -> bool:
+        """Nothing waiting and nothing being published (so a direct publish keeps the order)."""
+        with self._cond:
+            return not self._pending and not self._busy
+
+    def close(self, timeout: float = 5.0) -> None:
+        """Publish what waits, then stop the thread (idempotent)."""
+        with self._cond:
+            self._closing = True
+            self._cond.notify_all()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+
 
 _LEVEL = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN, "ERROR": DiagnosticStatus.ERROR}
 
@@ -159,6 +260,7 @@ class SimNode(Node):
             self._register_recording()
             self._record_parameters(new=initial)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.outbox = Outbox(self.get_logger())
         self._anchor()
         self._last_tick = self._anchor_wall  # the run's wall time counts from the anchor
         self._publish_margins()
@@ -443,6 +545,7 @@ class SimNode(Node):
             while time.monotonic() - start < FAST_BUDGET_S and not self.done and not self._stop.is_set():
                 if not self._one_step(every):
                     break
+        self.outbox.kick()
         self._rtf_window.append((time.monotonic(), self.now_ns))
         if len(self._rtf_window) > 200:
             del self._rtf_window[:100]
@@ -480,12 +583,26 @@ class SimNode(Node):
 
     # -- publishing -----------------------------------------------------------------------------
     def _publish(self, pub, topic: str, msg) -> None:
-        """Publish; when recording, serialise once and hand the same CDR bytes to both."""
-        if self.recorder is None:
-            pub.publish(msg)
-        else:
+        """Serialise once; hand the CDR bytes to the publisher thread (``Outbox``) and the recorder.
+
+        The physics thread never waits on the middleware. As fast as possible (realtime_factor 0)
+        it waits for room in the outbox instead of dropping; from another thread (the executor's
+        callbacks) the outbox is woken at once.
+        """
+        fast = self.engine.config["sim.realtime_factor"] <= 0
+        if fast and self.outbox.idle:
+            # As fast as possible there is no real time to keep, and the hand-over would cost a
+            # third of the speed (4.3× instead of 6.1× real time with 1 kHz streams, measured).
+            if self.recorder is None:
+                pub.publish(msg)
+                return
             data = serialize_message(msg)
             pub.publish(data)
+        else:
+            data = serialize_message(msg)
+            on_loop = threading.current_thread() is getattr(self, "_loop", None)
+            self.outbox.put(pub, data, block=fast, kick=not on_loop)
+        if self.recorder is not None:
             self.recorder.write(topic, data, max(self.now_ns, 1))
 
     def _stream_messages(self):
@@ -575,10 +692,17 @@ class SimNode(Node):
         self._overruns_reported = self.overruns
         late = recent_overruns > 0 or self.lost_real_time_s > self._lost_reported
         self._lost_reported = self.lost_real_time_s
+        dropped = self.outbox.dropped + self.outbox.errors
+        shedding = dropped > getattr(self, "_dropped_reported", 0)
+        self._dropped_reported = dropped
         sim = DiagnosticStatus(name=f"{NODE_NAME}: simulator", hardware_id=NODE_NAME,
-                               level=DiagnosticStatus.WARN if (large or late) else DiagnosticStatus.OK)
-        sim.message = ("tip deflection above 3 % of L: past linear theory" if large else
-                       ("falling behind real time" if late else "running"))
+                               level=DiagnosticStatus.WARN if (large or late or shedding) else DiagnosticStatus.OK)
+        reasons = [text for flag, text in (
+            (large, "tip deflection above 3 % of L: past linear theory"),
+            (late, "falling behind real time"),
+            (shedding, "publishing slower than the loop (middleware stalled): oldest messages dropped"))
+            if flag]
+        sim.message = "; ".join(reasons) or "running"
         rec = self.recorder
         values = {"achieved_realtime_factor": f"{self.achieved_realtime_factor():.4f}",
                   "step_overruns": str(self.overruns), "lost_real_time [s]": f"{self.lost_real_time_s:.3f}",
@@ -586,6 +710,8 @@ class SimNode(Node):
                   "tip_deflection_over_length": f"{abs(eng.tip_deflection) / eng.modal.beam.length:.4f}",
                   "large_deflection": str(large).lower(), "rejected_inputs": str(self.rejected_inputs),
                   "dropped_inputs": str(self.dropped_inputs),
+                  "dropped_publications": str(self.outbox.dropped),
+                  "failed_publications": str(self.outbox.errors),
                   "recording": str(rec.path) if rec else "off"}
         if rec is not None:
             values.update({"recorded_messages": str(rec.messages_written), "dropped_messages": str(rec.messages_dropped),
@@ -601,6 +727,8 @@ class SimNode(Node):
         self._stop.set()
         if self._loop.is_alive() and threading.current_thread() is not self._loop:
             self._loop.join(timeout=5)
+        if getattr(self, "outbox", None) is not None:
+            self.outbox.close()
         if self.recorder is not None:
             self.recorder.close()
 
@@ -619,6 +747,9 @@ class SimNode(Node):
                  f"lost real time {self.lost_real_time_s:.3f} s"]
         if eng.peak_tip_deflection > 0.03 * eng.modal.beam.length:
             lines.append("warning: the tip deflection exceeded 3 % of L, the edge of linear beam theory")
+        if self.outbox.dropped or self.outbox.errors:
+            lines.append(f"publications dropped {self.outbox.dropped} (publisher thread behind), "
+                         f"failed {self.outbox.errors}" + (f" ({self.outbox.last_error})" if self.outbox.errors else ""))
         if self.recorder is not None:
             r = self.recorder
             lines.append(f"recorded {r.messages_written} messages to {r.path}"

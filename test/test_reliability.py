@@ -602,12 +602,16 @@ SUBSCRIBER_CHILD = """
 """
 
 
-@pytest.mark.xfail(strict=True, reason="bug (Fast DDS under the node): after a subscriber process is "
-                   "SIGKILLed, each publish to its still-matched endpoints costs the physics thread "
-                   "openat/mmap/unlink/flock on its /dev/shm segments (~600-2000/s), the loop falls to "
-                   "60-85 % of real time and loses 1-7 s until the dead participant's 20 s lease expires; "
-                   "publishing runs on the physics thread, so the loop pays for it")
+def _dropped_publications(probe: flood.Probe) -> int:
+    return int(probe.diagnostics[-1][1]["dropped_publications"])
+
+
 def test_vanishing_subscriber_does_not_slow_the_loop(tmp_path, procs):
+    """A SIGKILLed subscriber stays matched until its lease expires (20 s); meanwhile Fast DDS
+    rebuilds its dead shared-memory port on every send and a publish takes ~6× longer
+    (RELIABILITY.md). Publishing runs on its own thread (``node.Outbox``; rclpy releases the GIL
+    while publishing), so the physics loop keeps real time; the live streams shed their oldest
+    messages (counted, WARN in diagnostics) with bounded latency, and recover after the lease."""
     domain = next_domain_id()
     env = flood.child_env(domain)
     sim = procs.spawn(sim_cmd(), env, "sim")
@@ -622,6 +626,7 @@ def test_vanishing_subscriber_does_not_slow_the_loop(tmp_path, procs):
         t0 = time.monotonic()
         probe.wait_for(lambda: len(probe.diagnostics) >= n + 2, 60, "2 s with the subscriber", alive)
         before = flood.window_stats(probe, rss, t0, time.monotonic())
+        dropped0 = _dropped_publications(probe)
         sub.send_signal(signal.SIGKILL)
         sub.wait(timeout=10)
         t_kill = time.monotonic()
@@ -629,6 +634,17 @@ def test_vanishing_subscriber_does_not_slow_the_loop(tmp_path, procs):
         n = len(probe.diagnostics)
         probe.wait_for(lambda: len(probe.diagnostics) >= n + 6, 60, "6 diagnostics after the kill", alive)
         after = flood.window_stats(probe, rss, t_kill + 1.0, time.monotonic())
+        shed = _dropped_publications(probe) - dropped0
+        warned = any("dropped" in d.get("_message", "") for _, d in probe.diagnostics[n:]) if shed else True
+        # Recovery: once the dead participant's lease expires, a 2 s window with no new drops.
+        recovered, t_recovered = None, None
+        deadline = time.monotonic() + 45.0
+        while recovered is None and time.monotonic() < deadline:
+            n, d0, t1 = len(probe.diagnostics), _dropped_publications(probe), time.monotonic()
+            probe.wait_for(lambda: len(probe.diagnostics) >= n + 2, 30, "diagnostics while recovering", alive)
+            window = flood.window_stats(probe, rss, t1, time.monotonic())
+            if _dropped_publications(probe) == d0 and window.get("loop_rate_pct", 0.0) >= 95.0:
+                recovered, t_recovered = window, time.monotonic() - t_kill
         sim.send_signal(signal.SIGTERM)
         sim.wait(timeout=30)
     finally:
@@ -637,9 +653,16 @@ def test_vanishing_subscriber_does_not_slow_the_loop(tmp_path, procs):
     assert sim.returncode == 0
     lost = after["diag_lost_real_time_s"] - lost0
     print(f"\nsubscriber SIGKILLed: node CPU {before['node_cpu_pct']:.0f} % -> {after['node_cpu_pct']:.0f} %, "
-          f"loop {before['loop_rate_pct']:.1f} % -> {after['loop_rate_pct']:.1f} %, {lost:.2f} s lost")
-    assert after["node_cpu_pct"] <= 1.5 * before["node_cpu_pct"] + 5.0, "publishing got expensive"
-    assert after["loop_rate_pct"] >= 95.0 and lost <= 0.1, "the loop fell behind"
+          f"simulated/real {after['diag_rtf_min']:.4f} (min), {lost:.2f} s lost; stream {after['published_per_s']:.0f}/s "
+          f"(of 1000), p99 lateness {after['lateness_p99_ms']:.1f} ms, {shed} publications dropped; "
+          f"recovered after {t_recovered and round(t_recovered, 1)} s "
+          f"(CPU {recovered and round(recovered['node_cpu_pct'])} %)")
+    assert lost <= 0.1 and after["diag_rtf_min"] >= 0.95, "the physics loop fell behind real time"
+    assert after["published_per_s"] >= 200.0 and after["lateness_p99_ms"] <= 150.0, "the live stream stalled"
+    assert after["missed_by_probe"] <= shed, "messages missed that the node did not count as dropped"
+    assert warned, "drops not reported in diagnostics"
+    assert recovered is not None, "the streams did not recover after the dead subscriber's lease"
+    assert recovered["node_cpu_pct"] <= 1.5 * before["node_cpu_pct"] + 5.0
 
 
 def test_children_use_private_domains_and_localhost_discovery(ros):
