@@ -20,6 +20,8 @@ ODE and print the speed ratio and the accuracy of both against the closed form."
    - solve_ivp (RK45, rtol 1e-9, atol 1e-12) on the same 5-mode ODE, median of 3; the max tip
      error of both methods against the closed form (``mode_response`` summed over the modes),
      and the speed ratio.
+1b. Scaling: ``ModalStepper.run`` against one complex ``lfilter`` per mode (the path it replaced)
+   for 5, 10 and 20 modes × 10⁵ steps and 20 modes × 10⁶ steps (dt = 0.1 ms), best of 5.
 2. Sweep of 100 × 100 (ε, γ) cases (ε over 0–300 rad/s, γ over 0.1–5 mm), each the same 10 s
    run, summarised to peak |w(L)| and RMS w(L) (no trajectory is kept). The harmonic part of each
    case is run through the same exact discretisation as ``ModalStepper.run`` (same Φ, same
@@ -477,6 +479,37 @@ def chunk_traced_peak(model, t, chunk: int) -> int:
     return int(peak)
 
 
+def bench_scaling(cases: list[tuple[int, int]], repeat: int) -> list[dict]:
+    """``ModalStepper.run`` against one complex ``lfilter`` per mode for more modes and longer runs.
+
+    ζ = 0.01, dt = 0.1 ms (so 20 modes stay scanned), a = 0.1 m/s² plus the paper's harmonic;
+    best of ``repeat`` (warm), both in this process, plus the scan's largest relative difference.
+    """
+    rows = []
+    for n, steps in cases:
+        model = build_modal_model(BeamParams(), ModelParams(num_modes=n, damping=Damping(0.01)))
+        stepper = ModalStepper(model.omega, model.zeta, model.tip_participation, 1e-4, paper_motion().harmonics)
+        t = np.arange(steps + 1) * 1e-4
+        acc = np.full(t.size, ACCELERATION)
+        x0 = InitialConditions().modal_state(model)
+
+        def per_mode_filter():
+            eta_f, eta_dot_f = np.empty((n, t.size)), np.empty((n, t.size))
+            eta_f[:, 0], eta_dot_f[:, 0] = x0[:, 0], x0[:, 1]
+            stepper._run_complex(np.arange(n), x0, stepper._input_basis(t, acc, acc), eta_f, eta_dot_f, lfilter)
+            return eta_f, eta_dot_f
+
+        scan = stepper.run(x0, t, acc)
+        ref = per_mode_filter()
+        scan_s = min(median_time(lambda: stepper.run(x0, t, acc), repeat)[1])
+        filter_s = min(median_time(per_mode_filter, repeat)[1])
+        diff = max(float(np.abs(a - b).max() / np.abs(b).max()) for a, b in zip(scan, ref))
+        rows.append({"modes": n, "steps": steps, "scan_s": scan_s, "filter_s": filter_s,
+                     "speedup": filter_s / scan_s, "max_rel_diff": diff})
+        del scan, ref
+    return rows
+
+
 def bench_sweep(zeta: float, n_eps: int, n_gamma: int, chunk: int, check_superposed: bool) -> dict:
     model = paper_model(zeta)
     t = time_grid(DURATION, DT)
@@ -573,6 +606,12 @@ def print_report(result: dict) -> None:
     row("speed ratio solve_ivp / run (wall)", "speed_ratio_ivp_over_run", lambda v: f"{v:10.0f}×")
     row("speed ratio solve_ivp / run (CPU)", "speed_ratio_cpu", lambda v: f"{v:10.0f}×")
     print("-" * 96)
+    print("1b. Scaling: ModalStepper.run vs one complex lfilter per mode (ζ = 0.01, dt = 0.1 ms, best of the repeats)")
+    for r in result.get("scaling", []):
+        print(f"  {r['modes']:3d} modes × {r['steps']:>9,d} steps   scan {fmt_time(r['scan_s']):>10s}   "
+              f"per-mode filter {fmt_time(r['filter_s']):>10s}   speed-up {r['speedup']:5.2f}×   "
+              f"max rel diff {r['max_rel_diff']:.1e}")
+    print("-" * 96)
     print("2. Sweep: ε over 0–300 rad/s × γ over 0.1–5 mm, each a 10 s run, summarised to peak & RMS w(L)")
     for s in result["sweep"]:
         print(f"  ζ = {s['zeta']:g}: {s['cases']} cases ({s['grid'][0]} ε × {s['grid'][1]} γ), "
@@ -636,6 +675,9 @@ def main(argv=None) -> int:
     for zeta in ZETAS:
         print(f"single run, ζ = {zeta:g} …", file=sys.stderr, flush=True)
         result["single"].append(bench_single(zeta, repeat, step_repeat, ivp_repeat))
+    print("scaling …", file=sys.stderr, flush=True)
+    scaling_cases = [(5, 100_000), (10, 100_000), (20, 100_000)] + ([] if quick else [(20, 1_000_000)])
+    result["scaling"] = bench_scaling(scaling_cases, 3 if quick else 5)
     for zeta in args.sweep_zeta:
         print(f"sweep, ζ = {zeta:g} …", file=sys.stderr, flush=True)
         result["sweep"].append(bench_sweep(zeta, n_eps, n_gamma, args.chunk, not args.no_superposed))

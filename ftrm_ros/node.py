@@ -77,12 +77,20 @@ OVERRUN_S = 0.002
 #: Valid inputs kept between two step boundaries (a 10 kHz flood brings ~10 per 1 ms step).
 MAX_INPUTS_PER_STEP = 1000
 FAST_BUDGET_S = 0.02
-#: Messages waiting for the publisher thread (~50 ms of output at 1 kHz): past this the oldest
+#: Messages waiting for the publisher thread (~25 ms of output at 1 kHz): past this the oldest
 #: are dropped and counted (real time: live streams stay fresh, latency bounded), or the physics
 #: thread waits for room (as fast as possible, where no message may be lost).
-OUTBOX_CAPACITY = 256
-#: Wake the publisher thread once this many messages are waiting (besides once a tick).
-OUTBOX_BATCH = 64
+OUTBOX_CAPACITY = 128
+#: Wake the publisher thread once this many messages are waiting (besides once a tick); it also
+#: takes at most this many at a time, so the others stay droppable.
+OUTBOX_BATCH = 16
+#: ``SLOW_PUBLISHES`` direct publishes in one tick slower than ``SLOW_PUBLISH_S`` each (a normal one
+#: takes ~4–12 µs; a stalled Fast DDS ~110 µs) divert publishing to the outbox for ``DIVERT_S``,
+#: then a direct publish is tried again. One slow publish alone (the GIL taken back late, the
+#: thread preempted) is not a stall: counting it diverted ~5 times in 8 s at rest.
+SLOW_PUBLISH_S = 60e-6
+SLOW_PUBLISHES = 3
+DIVERT_S = 1.0
 
 
 class Outbox:
@@ -91,13 +99,20 @@ class Outbox:
     A publish can stall in the middleware for long stretches: after a subscriber process is
     SIGKILLed, Fast DDS re-creates its dead shared-memory port on every send until the dead
     participant's lease expires (20 s by default), and a publish then takes ~110 µs instead of
-    ~17 µs (``bench`` note in RELIABILITY.md). rclpy releases the GIL while it publishes, so with
-    the publishes on this thread the physics loop keeps real time through it. FIFO, so every
-    topic keeps its order; bounded by ``capacity``: in real time the oldest waiting message is
-    dropped and counted (``dropped``), with ``block=True`` (as fast as possible) ``put`` waits.
+    ~17 µs (RELIABILITY.md, bug 6). rclpy holds the GIL while it publishes, so this thread does
+    not give the loop CPU for free; what it gives is that the physics thread no longer waits for
+    each publish in turn (it takes the GIL back within the 0.2 ms switch interval) and that what
+    cannot be published in time is shed here instead of delaying the simulation. The node
+    diverts to it only while publishing is slow (the hand-over costs ~5 points of a core at
+    1 kHz). FIFO, so every topic keeps its order; at most ``batch`` messages are taken at a time,
+    so waiting ones stay droppable and latency stays bounded. Bounded by ``capacity``: in real
+    time the oldest waiting *droppable* message (the high-rate streams) is dropped and counted
+    (``dropped``) — diagnostics, margins and markers are kept; with ``block=True`` (as fast as
+    possible) ``put`` waits for room instead. Messages still waiting when the context is shut
+    down (SIGINT/SIGTERM) are discarded uncounted: nobody can receive them any more.
     """
 
-    def __init__(self, logger, capacity: int = OUTBOX_CAPACITY, batch: int = OUTBOX_BATCH):
+    def __init__(self, logger, context=None, capacity: int = OUTBOX_CAPACITY, batch: int = OUTBOX_BATCH):
         self._pending: collections.deque = collections.deque()
         self._cond = threading.Condition()
         self._capacity = capacity
@@ -105,6 +120,7 @@ class Outbox:
         self._closing = False
         self._busy = False
         self._logger = logger
+        self._context = context
         self.dropped = 0
         self.published = 0
         self.errors = 0
@@ -112,18 +128,24 @@ class Outbox:
         self._thread = threading.Thread(target=self._run, name="ftrm-publisher", daemon=True)
         self._thread.start()
 
-    def put(self, publisher, data: bytes, *, block: bool = False, kick: bool = False) -> None:
+    def put(self, publisher, data: bytes, *, droppable: bool = True, block: bool = False,
+            kick: bool = False) -> None:
         with self._cond:
-            while block and len(self._pending) >= self._capacity and not self._closing \
-                    and self._thread.is_alive():
+            while block and len(self._pending) >= self._capacity and not self._closing and self.alive:
                 self._cond.notify()
                 self._cond.wait(0.1)
             if len(self._pending) >= self._capacity:
-                self._pending.popleft()
-                self.dropped += 1
-            self._pending.append((publisher, data))
+                self._drop_oldest()
+            self._pending.append((publisher, data, droppable))
             if kick or len(self._pending) >= self._batch:
                 self._cond.notify()
+
+    def _drop_oldest(self) -> None:
+        for index, entry in enumerate(self._pending):
+            if entry[2]:
+                del self._pending[index]
+                self.dropped += 1
+                return
 
     def kick(self) -> None:
         """Wake the publisher thread if anything waits (once a tick, from the physics thread)."""
@@ -138,8 +160,7 @@ class Outbox:
                     self._cond.wait()
                 if not self._pending:
                     return
-                batch = list(self._pending)
-                self._pending.clear()
+                batch = [self._pending.popleft() for _ in range(min(self._batch, len(self._pending)))]
                 self._busy = True
                 self._cond.notify_all()  # a blocked ``put`` has room again
             try:
@@ -149,7 +170,9 @@ class Outbox:
                     self._busy = False
 
     def _publish_batch(self, batch: list) -> None:
-        for publisher, data in batch:
+        for publisher, data, _ in batch:
+            if self._context is not None and not self._context.ok():
+                return  # shut down: nobody can receive these any more
             try:
                 publisher.publish(data)
                 self.published += 1
@@ -157,11 +180,18 @@ class Outbox:
                 self.errors += 1
                 self.last_error = f"{type(exc).__name__}: {exc}"
                 if self.errors == 1 and not self._closing:
-                    self._logger.warning(f"publishing failed (counted in diagnostics): {self.last_error}")
+                    try:
+                        self._logger.warning(f"publishing failed (counted in diagnostics): {self.last_error}")
+                    except Exception:  # noqa: BLE001 - the logger must not end the thread
+                        pass
 
     @property
     def pending(self) -> int:
         return len(self._pending)
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
 
     @property
     def idle(self) -> bool:
@@ -170,12 +200,17 @@ class Outbox:
             return not self._pending and not self._busy
 
     def close(self, timeout: float = 5.0) -> None:
-        """Publish what waits, then stop the thread (idempotent)."""
+        """Publish what waits (unless the context is shut down), then stop the thread (idempotent)."""
         with self._cond:
             self._closing = True
+            if self._context is not None and not self._context.ok():
+                self._pending.clear()
             self._cond.notify_all()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout)
+        with self._cond:  # left behind by a publisher stuck past the timeout: counted, not hidden
+            self.dropped += sum(1 for _ in self._pending)
+            self._pending.clear()
 
 
 _LEVEL = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN, "ERROR": DiagnosticStatus.ERROR}
@@ -260,7 +295,13 @@ class SimNode(Node):
             self._register_recording()
             self._record_parameters(new=initial)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.outbox = Outbox(self.get_logger())
+        self.outbox = Outbox(self.get_logger(), self.context)
+        # The high-rate streams: the outbox may shed these (never diagnostics, margins, markers).
+        self._stream_publishers = {self.pub_deflection, self.pub_position, self.pub_joints, self.pub_modes,
+                                   self.pub_clock}
+        self._divert_until = 0.0  # monotonic time until which publishing goes through the outbox
+        self.diverted = 0  # times a slow publish diverted publishing to the outbox
+        self._choose_publishing()
         self._anchor()
         self._last_tick = self._anchor_wall  # the run's wall time counts from the anchor
         self._publish_margins()
@@ -520,10 +561,13 @@ class SimNode(Node):
         self._last_tick = now
         if self.paused:
             self._apply_boundary()  # parameters, reset and resume still apply while paused
+            if self.outbox.pending:
+                self.outbox.kick()
             return 0.01
         eng = self.engine
         rtf = eng.config["sim.realtime_factor"]
         every = self._publish_every()
+        self._choose_publishing()
         start = time.monotonic()
         if rtf > 0:
             due = self._anchor_step + int(math.floor((start - self._anchor_wall) * rtf / eng.dt + 1e-9))
@@ -545,7 +589,8 @@ class SimNode(Node):
             while time.monotonic() - start < FAST_BUDGET_S and not self.done and not self._stop.is_set():
                 if not self._one_step(every):
                     break
-        self.outbox.kick()
+        if self.outbox.pending:
+            self.outbox.kick()
         self._rtf_window.append((time.monotonic(), self.now_ns))
         if len(self._rtf_window) > 200:
             del self._rtf_window[:100]
@@ -583,27 +628,45 @@ class SimNode(Node):
 
     # -- publishing -----------------------------------------------------------------------------
     def _publish(self, pub, topic: str, msg) -> None:
-        """Serialise once; hand the CDR bytes to the publisher thread (``Outbox``) and the recorder.
+        """Publish (directly, or through the ``Outbox`` while the middleware is slow) and record.
 
-        The physics thread never waits on the middleware. As fast as possible (realtime_factor 0)
-        it waits for room in the outbox instead of dropping; from another thread (the executor's
-        callbacks) the outbox is woken at once.
+        A healthy publish costs ~4–12 µs and is done in place (handing every message to another
+        thread cost ~5 points of a core at 1 kHz and 15 % of the fast mode, measured). Several
+        slow direct publishes in one tick (``SLOW_PUBLISHES`` × ``SLOW_PUBLISH_S``: a stalled
+        middleware, e.g. a SIGKILLed subscriber makes Fast DDS ~6× slower until its lease
+        expires) divert publishing to the outbox for ``DIVERT_S``, so the loop keeps real time; the outbox drops its oldest messages past its
+        capacity (counted) in real time, and makes the loop wait as fast as possible. The order of
+        messages is kept: publishing goes direct again only once the outbox is idle. When
+        recording, each message is serialised once and the same bytes are published and recorded.
         """
-        fast = self.engine.config["sim.realtime_factor"] <= 0
-        if fast and self.outbox.idle:
-            # As fast as possible there is no real time to keep, and the hand-over would cost a
-            # third of the speed (4.3× instead of 6.1× real time with 1 kHz streams, measured).
-            if self.recorder is None:
-                pub.publish(msg)
-                return
-            data = serialize_message(msg)
-            pub.publish(data)
+        if self._publish_direct:  # decided once a tick by the physics thread (``_choose_publishing``)
+            data = None if self.recorder is None else serialize_message(msg)
+            start = time.perf_counter()
+            pub.publish(msg if data is None else data)
+            if time.perf_counter() - start > SLOW_PUBLISH_S and self._realtime \
+                    and threading.current_thread() is getattr(self, "_loop", None):
+                self._slow_publishes += 1
+                if self._slow_publishes >= SLOW_PUBLISHES:
+                    self._divert_until = time.monotonic() + DIVERT_S
+                    self._publish_direct = False
+                    self.diverted += 1
         else:
             data = serialize_message(msg)
             on_loop = threading.current_thread() is getattr(self, "_loop", None)
-            self.outbox.put(pub, data, block=fast, kick=not on_loop)
-        if self.recorder is not None:
+            self.outbox.put(pub, data, droppable=pub in self._stream_publishers, block=not self._realtime,
+                            kick=not on_loop or self.paused)
+        if data is not None and self.recorder is not None:
             self.recorder.write(topic, data, max(self.now_ns, 1))
+
+    def _choose_publishing(self) -> None:
+        """Direct or through the outbox, for this tick (physics thread; see ``_publish``)."""
+        self._realtime = self.engine.config["sim.realtime_factor"] > 0
+        self._slow_publishes = 0
+        outbox = self.outbox
+        if not outbox.alive:  # never expected (its loop catches everything); then publish in place
+            self._publish_direct = True
+            return
+        self._publish_direct = (not self._realtime or time.monotonic() >= self._divert_until) and outbox.idle
 
     def _stream_messages(self):
         """The high-rate messages, built once and refilled every publish (cheaper than new ones)."""
@@ -710,6 +773,7 @@ class SimNode(Node):
                   "tip_deflection_over_length": f"{abs(eng.tip_deflection) / eng.modal.beam.length:.4f}",
                   "large_deflection": str(large).lower(), "rejected_inputs": str(self.rejected_inputs),
                   "dropped_inputs": str(self.dropped_inputs),
+                  "slow_publishes": str(self.diverted),
                   "dropped_publications": str(self.outbox.dropped),
                   "failed_publications": str(self.outbox.errors),
                   "recording": str(rec.path) if rec else "off"}
@@ -747,9 +811,12 @@ class SimNode(Node):
                  f"lost real time {self.lost_real_time_s:.3f} s"]
         if eng.peak_tip_deflection > 0.03 * eng.modal.beam.length:
             lines.append("warning: the tip deflection exceeded 3 % of L, the edge of linear beam theory")
-        if self.outbox.dropped or self.outbox.errors:
-            lines.append(f"publications dropped {self.outbox.dropped} (publisher thread behind), "
-                         f"failed {self.outbox.errors}" + (f" ({self.outbox.last_error})" if self.outbox.errors else ""))
+        parts = [text for count, text in (
+            (self.diverted, f"{self.diverted} slow stretches (publishing moved to its thread for {DIVERT_S:g} s each)"),
+            (self.outbox.dropped, f"{self.outbox.dropped} live messages shed"),
+            (self.outbox.errors, f"{self.outbox.errors} failed ({self.outbox.last_error})")) if count]
+        if parts:
+            lines.append("publishing: " + ", ".join(parts))
         if self.recorder is not None:
             r = self.recorder
             lines.append(f"recorded {r.messages_written} messages to {r.path}"

@@ -222,9 +222,12 @@ def test_batch_scan_equals_the_one_step_path(seed, n, steps, dt, harmonics, t0):
     filter for ζ ≥ 0.9) against the one-step map, with jumps of s̈0 on the grid, padding of the
     last block (steps not a multiple of B) and several harmonics.
 
-    Tolerance: 1e-12 of each signal's peak, plus the grid's own rounding of the harmonic phase
-    (``step`` evaluates ε·t_k + φ at each rounded t_k, the scan ε·t_bB + φ + ε·j·dt; they differ by
-    ~ε·ulp(t), which is 0 at t0 = 0 and ~3e-13 rad for ε = 5000 rad/s near t = 0.4 s)."""
+    Tolerance: 1e-12 of each signal's peak, plus the rounding both paths carry independently,
+    which a lightly damped mode keeps: each step adds ~ε_mach·|f_k|, and the harmonic phase is
+    rounded differently (``step`` rounds ε·t_k + φ at every step, the scan ε·t_bB + φ at the block
+    start and adds ε·j·dt exactly), by δθ ~ a few ulp(θ) (4.5e-13 rad at θ ≈ 2400 rad), so the
+    bound is (8·ε_mach + δθ)·Σ_k |f_k| (η̇'s ω times η's). A wrong block carry or gain gives
+    errors of the order of the signal itself, far above it."""
     rng = np.random.default_rng(seed)
     omega = np.sort(rng.uniform(5.0, 3000.0, n))
     zeta = rng.choice([0.0, 0.01, 0.3, 0.89, 0.95, 1.0, 2.0], n)
@@ -237,13 +240,18 @@ def test_batch_scan_equals_the_one_step_path(seed, n, steps, dt, harmonics, t0):
     x0 = rng.normal(size=(n, 2)) * 1e-3
     eta, eta_dot = stepper.run(x0, t, acc, profile_acc_end=end)
     loop = step_loop(stepper, x0, t, acc, end)
-    phase_rounding = 16 * max((h[1] for h in harm), default=0.0) * np.spacing(t[-1]) if t0 else 0.0
+    theta_max = max((abs(h[1]) * t[-1] + abs(h[2]) for h in harm), default=0.0)
+    phase_rounding = 4 * np.spacing(theta_max) if harm else 0.0
+    forcing = np.abs(stepper.forcing_sequence(t, acc, end))  # (n, 2, N−1): |f_k| per mode and component
+    eps = np.finfo(float).eps
     for i in range(n):  # per mode and component, relative to that signal's peak
         # ζ ≥ 0.9 modes take the real second-order filter, whose poles crowd z = 1 as ω·dt → 0:
         # its coefficients carry ~ε_mach/(ω dt)² relative error (documented in ``run``).
         crowding = 10 * np.finfo(float).eps / (omega[i] * dt) ** 2 if zeta[i] >= 0.9 else 0.0
-        for got, ref in ((eta[i], loop[:, i, 0]), (eta_dot[i], loop[:, i, 1])):
-            assert np.abs(got - ref).max() <= (1e-12 + phase_rounding + crowding) * np.abs(ref).max()
+        noise = (8 * eps + phase_rounding) * (forcing[i, 0].sum() + forcing[i, 1].sum() / omega[i])  # on η [m]
+        for got, ref, scale in ((eta[i], loop[:, i, 0], 1.0), (eta_dot[i], loop[:, i, 1], omega[i])):
+            tolerance = (1e-12 + crowding) * np.abs(ref).max() + scale * noise
+            assert np.abs(got - ref).max() <= tolerance
     eta_only, none = stepper.run(x0, t, acc, velocity=False, profile_acc_end=end)
     assert none is None
     np.testing.assert_array_equal(eta_only, eta)
@@ -282,3 +290,22 @@ def test_concurrent_batch_runs_do_not_share_work_arrays():
         threaded = list(pool.map(lambda case: stepper.run(case[1], t, case[0])[0], cases * 3))
     for k, eta in enumerate(threaded):
         np.testing.assert_array_equal(eta, serial[k % len(cases)])
+
+
+def test_long_runs_are_scanned_in_chunks_with_the_same_numbers(monkeypatch):
+    """A batch run longer than one chunk continues each chunk from the last one's state."""
+    import ftrm_ros.model.stepper as stepper_module
+
+    m = modal(0.01)
+    stepper = ModalStepper(m.omega, m.zeta, m.tip_participation, 1e-3, ((0.001, 15.0, 0.2), (0.0005, 140.0, 1.0)))
+    t = np.arange(4_321) * 1e-3
+    acc = 0.1 + 0.05 * np.sin(0.3 * t)
+    x0 = InitialConditions().modal_state(m)
+    whole = stepper.run(x0, t, acc)
+    monkeypatch.setattr(stepper_module, "SCAN_MAX_CHUNK_BLOCKS", 7)  # ~40 chunks, the last one partial
+    chunked = stepper.run(x0, t, acc)
+    loop = step_loop(stepper, x0, t, acc, acc)
+    for k, (a, b) in enumerate(zip(whole, chunked)):
+        ref = loop[:, :, k].T
+        assert np.abs(b - ref).max() <= 1e-12 * np.abs(ref).max()
+        assert np.abs(b - a).max() <= 1e-12 * np.abs(ref).max()

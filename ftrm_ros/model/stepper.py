@@ -35,6 +35,12 @@ Harmonic = tuple[float, float, float]  # (amplitude γ [m], frequency ε [rad/s]
 #: most this (so the scaled prefix sums stay far inside the double range: e^40 ≈ 2e17); heavier
 #: damped modes take the per-mode filter (``ModalStepper._run_complex``).
 BLOCK_MAX_DECAY = 40.0
+#: A long batch run is scanned in chunks of about this many (block × mode) columns, at most
+#: ``SCAN_MAX_CHUNK_BLOCKS`` blocks: it bounds the work arrays and keeps them in cache (measured
+#: best near 2 500–5 000: 100 000 steps of 20 modes took 166 ms in chunks of 1 024 blocks,
+#: 37 ms in chunks of 128, against 60 ms for one ``lfilter`` per mode).
+SCAN_CHUNK_COLUMNS = 4096
+SCAN_MAX_CHUNK_BLOCKS = 1024
 
 
 def _scaled_mode_matrix(omega: float, zeta: float) -> np.ndarray:
@@ -125,8 +131,8 @@ class _Workspace:
 
     A 10 s, 5-mode run needs ~2 MB of temporaries; allocated fresh, glibc hands them back to the
     kernel on free (trim) and every run pays ~500 page faults (~0.5 ms, more than the arithmetic).
-    Arrays are taken out while in use (so concurrent runs never share one) and at most
-    ``max_bytes`` are kept.
+    Arrays are taken out while in use (so concurrent runs never share one); at most ``max_bytes``
+    are kept, the shapes returned least recently evicted first.
     """
 
     def __init__(self, max_bytes: int = 64 * 2**20):
@@ -148,10 +154,16 @@ class _Workspace:
     def give(self, *arrays: np.ndarray) -> None:
         with self._lock:
             for array in arrays:
-                if self._bytes + array.nbytes > self._max_bytes:
+                if array.nbytes > self._max_bytes:
                     continue
-                self._free.setdefault((array.shape, array.dtype.str), []).append(array)
+                key = (array.shape, array.dtype.str)
+                stack = self._free.pop(key, [])  # re-inserted last: the dict runs least recent first
+                stack.append(array)
+                self._free[key] = stack
                 self._bytes += array.nbytes
+                while self._bytes > self._max_bytes:  # evict the least recently returned shapes
+                    oldest = next(iter(self._free))
+                    self._bytes -= sum(a.nbytes for a in self._free.pop(oldest))
 
 
 _WORKSPACE = _Workspace()
@@ -365,20 +377,38 @@ class ModalStepper:
 
     def _run_blocked(self, modes: np.ndarray, block: int, x0: np.ndarray, t: np.ndarray, acc: np.ndarray,
                      end: np.ndarray, eta: np.ndarray, eta_dot: np.ndarray | None) -> None:
-        """η, η̇ of the under-damped ``modes`` by the blocked scan described in ``run``."""
+        """η, η̇ of the under-damped ``modes`` by the blocked scan described in ``run``.
+
+        Long runs go in chunks (``SCAN_CHUNK_COLUMNS``), each starting from the complex state the
+        previous one ended with (the scan's own carry), so the work arrays stay cache-sized and
+        are reused from the pool however long the run.
+        """
         tables = self._scan_tables(modes, block)
+        mu = tables["mu"]
+        twice_z = 2.0 * (mu.conjugate() * x0[modes, 0] - x0[modes, 1]) / (mu.conjugate() - mu)
+        steps = t.size - 1
+        chunk = max(1, min(SCAN_MAX_CHUNK_BLOCKS, SCAN_CHUNK_COLUMNS // modes.size)) * block
+        for first in range(0, steps, chunk):
+            last = min(first + chunk, steps)  # this chunk: steps first … last−1
+            part = slice(first, last + 1)
+            twice_z = self._scan_chunk(tables, modes, block, twice_z, t[part], acc[part], end[part],
+                                       eta[:, part], None if eta_dot is None else eta_dot[:, part])
+
+    def _scan_chunk(self, tables: dict, modes: np.ndarray, block: int, twice_z: np.ndarray, t: np.ndarray,
+                    acc: np.ndarray, end: np.ndarray, eta: np.ndarray, eta_dot: np.ndarray | None) -> np.ndarray:
+        """One chunk of the scan from the state 2z (m,) at t[0]; returns 2z at t[−1]."""
         m, nblocks = modes.size, -(-(t.size - 1) // block)
         basis = _WORKSPACE.take((block, tables["gains"].shape[2], nblocks))  # inputs of step bB + j at [j, :, b]
         drive = _WORKSPACE.take((block, 2 * m, nblocks))
         sums = _WORKSPACE.take((block, m, nblocks), complex)
         try:
-            self._scan(tables, modes, block, x0, t, acc, end, eta, eta_dot, basis, drive, sums)
+            return self._scan(tables, modes, block, twice_z, t, acc, end, eta, eta_dot, basis, drive, sums)
         finally:
             _WORKSPACE.give(basis, drive, sums)
 
-    def _scan(self, tables: dict, modes: np.ndarray, block: int, x0: np.ndarray, t: np.ndarray,
+    def _scan(self, tables: dict, modes: np.ndarray, block: int, twice_z: np.ndarray, t: np.ndarray,
               acc: np.ndarray, end: np.ndarray, eta: np.ndarray, eta_dot: np.ndarray | None,
-              basis: np.ndarray, drive: np.ndarray, sums: np.ndarray) -> None:
+              basis: np.ndarray, drive: np.ndarray, sums: np.ndarray) -> np.ndarray:
         """The scan itself, in the work arrays ``basis`` (B, q, nb), ``drive`` (B, 2m, nb), ``sums``."""
         m, steps = modes.size, t.size - 1
         nblocks = -(-steps // block)
@@ -398,9 +428,8 @@ class ModalStepper:
         np.matmul(gains, basis, out=drive)  # (B, 2m, nb): Re and Im of p^{−j}·2w·f_{bB+j}
         # Block starts: c_0 = 2 z_0, c_{b+1} = p^B c_b + p^{B−1} Σ_j drive[j, b].
         total = drive.sum(axis=0)
-        mu = tables["mu"]
         rhs = np.empty((m, nblocks), dtype=complex)
-        rhs[:, 0] = 2.0 * (mu.conjugate() * x0[modes, 0] - x0[modes, 1]) / (mu.conjugate() - mu)
+        rhs[:, 0] = twice_z
         np.multiply(total[:m, :-1] + 1j * total[m:, :-1], tables["pole_last"][:, None], out=rhs[:, 1:])
         bands = tables["bands"].get(nblocks)
         if bands is None:  # unit lower-bidiagonal, one chain of nb unknowns per mode
@@ -422,9 +451,11 @@ class ModalStepper:
         product = drive.reshape(-1).view(complex).reshape(block, m, nblocks)  # drive's memory, no longer needed
         np.multiply(tables["rotation"], sums, out=product)  # 2 z = p^j S
         _write_blocks(eta, modes, product.real, steps)
+        final = product[(steps - 1) % block, :, (steps - 1) // block].copy()  # 2 z after the last step
         if eta_dot is not None:
             np.multiply(tables["rotation_velocity"], sums, out=product)  # 2 μ z
             _write_blocks(eta_dot, modes, product.real, steps)
+        return final
 
     def _run_complex(self, modes: np.ndarray, x0: np.ndarray, v: np.ndarray, eta: np.ndarray,
                      eta_dot: np.ndarray, lfilter) -> None:
