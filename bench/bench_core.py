@@ -675,12 +675,13 @@ def main(argv=None) -> int:
     for zeta in ZETAS:
         print(f"single run, ζ = {zeta:g} …", file=sys.stderr, flush=True)
         result["single"].append(bench_single(zeta, repeat, step_repeat, ivp_repeat))
-    print("scaling …", file=sys.stderr, flush=True)
-    scaling_cases = [(5, 100_000), (10, 100_000), (20, 100_000)] + ([] if quick else [(20, 1_000_000)])
-    result["scaling"] = bench_scaling(scaling_cases, 3 if quick else 5)
     for zeta in args.sweep_zeta:
         print(f"sweep, ζ = {zeta:g} …", file=sys.stderr, flush=True)
         result["sweep"].append(bench_sweep(zeta, n_eps, n_gamma, args.chunk, not args.no_superposed))
+    # After the sweeps, whose peak-RSS figure is the process's maximum (these runs hold ~1 GB).
+    print("scaling …", file=sys.stderr, flush=True)
+    scaling_cases = [(5, 100_000), (10, 100_000), (20, 100_000)] + ([] if quick else [(20, 1_000_000)])
+    result["scaling"] = bench_scaling(scaling_cases, 3 if quick else 5)
     result["total_s"] = time.perf_counter() - start
     result["environment"]["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
     print_report(result)

@@ -84,12 +84,14 @@ OUTBOX_CAPACITY = 128
 #: Wake the publisher thread once this many messages are waiting (besides once a tick); it also
 #: takes at most this many at a time, so the others stay droppable.
 OUTBOX_BATCH = 16
-#: ``SLOW_PUBLISHES`` direct publishes in one tick slower than ``SLOW_PUBLISH_S`` each (a normal one
-#: takes ~4–12 µs; a stalled Fast DDS ~110 µs) divert publishing to the outbox for ``DIVERT_S``,
-#: then a direct publish is tried again. One slow publish alone (the GIL taken back late, the
-#: thread preempted) is not a stall: counting it diverted ~5 times in 8 s at rest.
-SLOW_PUBLISH_S = 60e-6
-SLOW_PUBLISHES = 3
+#: Publishing goes to the outbox for ``DIVERT_S`` when the loop is more than ``LATE_S`` behind real
+#: time and direct publishing took more than ``PUBLISH_SHARE`` of the last tick's real time
+#: (it is then what holds the loop up); afterwards direct publishing is tried again. Timing
+#: publishes alone cannot tell a stall from a busy machine: with a live Python subscriber on
+#: every topic a healthy publish took 80–100 µs (mean, 2 cores shared), ~45 % of each tick,
+#: and thresholds on publish times diverted every second although the loop kept real time.
+LATE_S = 0.005
+PUBLISH_SHARE = 0.3
 DIVERT_S = 1.0
 
 
@@ -300,6 +302,7 @@ class SimNode(Node):
         self._stream_publishers = {self.pub_deflection, self.pub_position, self.pub_joints, self.pub_modes,
                                    self.pub_clock}
         self._divert_until = 0.0  # monotonic time until which publishing goes through the outbox
+        self._publish_share = 0.0  # share of the last tick's real time spent publishing directly
         self.diverted = 0  # times a slow publish diverted publishing to the outbox
         self._choose_publishing()
         self._anchor()
@@ -568,10 +571,15 @@ class SimNode(Node):
         rtf = eng.config["sim.realtime_factor"]
         every = self._publish_every()
         self._choose_publishing()
+        first_step = eng.step_index
         start = time.monotonic()
         if rtf > 0:
             due = self._anchor_step + int(math.floor((start - self._anchor_wall) * rtf / eng.dt + 1e-9))
             behind = due - eng.step_index
+            if self._publish_direct and behind * eng.dt / rtf > LATE_S and self._publish_share > PUBLISH_SHARE:
+                self._divert_until = start + DIVERT_S  # publishing holds the loop up: hand it over
+                self._publish_direct = False
+                self.diverted += 1
             if behind * eng.dt / rtf > MAX_CATCH_UP_S:
                 self.lost_real_time_s += behind * eng.dt / rtf - MAX_CATCH_UP_S
                 self.overruns += 1
@@ -589,6 +597,9 @@ class SimNode(Node):
             while time.monotonic() - start < FAST_BUDGET_S and not self.done and not self._stop.is_set():
                 if not self._one_step(every):
                     break
+        if rtf > 0:  # the share of this tick's real time spent publishing directly
+            span = (eng.step_index - first_step) * eng.dt / rtf
+            self._publish_share = self._tick_publish_s / span if span > 0 else 0.0
         if self.outbox.pending:
             self.outbox.kick()
         self._rtf_window.append((time.monotonic(), self.now_ns))
@@ -630,11 +641,12 @@ class SimNode(Node):
     def _publish(self, pub, topic: str, msg) -> None:
         """Publish (directly, or through the ``Outbox`` while the middleware is slow) and record.
 
-        A healthy publish costs ~4–12 µs and is done in place (handing every message to another
-        thread cost ~5 points of a core at 1 kHz and 15 % of the fast mode, measured). Several
-        slow direct publishes in one tick (``SLOW_PUBLISHES`` × ``SLOW_PUBLISH_S``: a stalled
-        middleware, e.g. a SIGKILLed subscriber makes Fast DDS ~6× slower until its lease
-        expires) divert publishing to the outbox for ``DIVERT_S``, so the loop keeps real time; the outbox drops its oldest messages past its
+        Publishing is done in place while it is healthy (handing every message to another
+        thread cost ~5 points of a core at 1 kHz and 15 % of the fast mode, measured). When the
+        loop falls behind real time while publishing takes a large share of it (``LATE_S``,
+        ``PUBLISH_SHARE``: a stalled middleware, e.g. a SIGKILLed subscriber makes Fast DDS ~6×
+        slower until its lease expires), publishing goes to the outbox for ``DIVERT_S``, so the
+        loop keeps real time; the outbox drops its oldest messages past its
         capacity (counted) in real time, and makes the loop wait as fast as possible. The order of
         messages is kept: publishing goes direct again only once the outbox is idle. When
         recording, each message is serialised once and the same bytes are published and recorded.
@@ -643,13 +655,7 @@ class SimNode(Node):
             data = None if self.recorder is None else serialize_message(msg)
             start = time.perf_counter()
             pub.publish(msg if data is None else data)
-            if time.perf_counter() - start > SLOW_PUBLISH_S and self._realtime \
-                    and threading.current_thread() is getattr(self, "_loop", None):
-                self._slow_publishes += 1
-                if self._slow_publishes >= SLOW_PUBLISHES:
-                    self._divert_until = time.monotonic() + DIVERT_S
-                    self._publish_direct = False
-                    self.diverted += 1
+            self._tick_publish_s += time.perf_counter() - start
         else:
             data = serialize_message(msg)
             on_loop = threading.current_thread() is getattr(self, "_loop", None)
@@ -661,7 +667,7 @@ class SimNode(Node):
     def _choose_publishing(self) -> None:
         """Direct or through the outbox, for this tick (physics thread; see ``_publish``)."""
         self._realtime = self.engine.config["sim.realtime_factor"] > 0
-        self._slow_publishes = 0
+        self._tick_publish_s = 0.0
         outbox = self.outbox
         if not outbox.alive:  # never expected (its loop catches everything); then publish in place
             self._publish_direct = True
@@ -773,7 +779,7 @@ class SimNode(Node):
                   "tip_deflection_over_length": f"{abs(eng.tip_deflection) / eng.modal.beam.length:.4f}",
                   "large_deflection": str(large).lower(), "rejected_inputs": str(self.rejected_inputs),
                   "dropped_inputs": str(self.dropped_inputs),
-                  "slow_publishes": str(self.diverted),
+                  "publishing_diverted": str(self.diverted),
                   "dropped_publications": str(self.outbox.dropped),
                   "failed_publications": str(self.outbox.errors),
                   "recording": str(rec.path) if rec else "off"}
