@@ -40,7 +40,7 @@ one worker per core (``backend="processes"``, the default), in this process
 (``backend="serial"``) or on a Dask cluster (``backend="dask"``, needs ``dask.distributed``: pass
 a ``client``, or the current default client is used, or a local cluster is started for the
 call). Every run is one whole-trajectory, vectorised pass of the exact stepper
-(``ftrm_ros.model.simulate``, ``scipy.signal.lfilter``), and all three backends give
+(``ftrm_ros.model.simulate``: the blocked scan of ``ModalStepper.run``), and all three backends give
 bit-identical tables.
 """
 from __future__ import annotations
