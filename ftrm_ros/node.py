@@ -303,7 +303,7 @@ class SimNode(Node):
                                    self.pub_clock}
         self._divert_until = 0.0  # monotonic time until which publishing goes through the outbox
         self._publish_share = 0.0  # share of the last tick's real time spent publishing directly
-        self.diverted = 0  # times a slow publish diverted publishing to the outbox
+        self.diverted = 0  # times publishing went to the outbox (loop late while publishing dominated)
         self._choose_publishing()
         self._anchor()
         self._last_tick = self._anchor_wall  # the run's wall time counts from the anchor
@@ -761,15 +761,18 @@ class SimNode(Node):
         self._overruns_reported = self.overruns
         late = recent_overruns > 0 or self.lost_real_time_s > self._lost_reported
         self._lost_reported = self.lost_real_time_s
-        dropped = self.outbox.dropped + self.outbox.errors
-        shedding = dropped > getattr(self, "_dropped_reported", 0)
-        self._dropped_reported = dropped
+        shedding = self.outbox.dropped > getattr(self, "_dropped_reported", 0)
+        self._dropped_reported = self.outbox.dropped
+        failing = self.outbox.errors > getattr(self, "_failed_reported", 0)
+        self._failed_reported = self.outbox.errors
         sim = DiagnosticStatus(name=f"{NODE_NAME}: simulator", hardware_id=NODE_NAME,
-                               level=DiagnosticStatus.WARN if (large or late or shedding) else DiagnosticStatus.OK)
+                               level=DiagnosticStatus.WARN if (large or late or shedding or failing)
+                               else DiagnosticStatus.OK)
         reasons = [text for flag, text in (
             (large, "tip deflection above 3 % of L: past linear theory"),
             (late, "falling behind real time"),
-            (shedding, "publishing slower than the loop (middleware stalled): oldest messages dropped"))
+            (shedding, "publishing slower than the loop (middleware stalled): oldest messages dropped"),
+            (failing, f"publishing failed: {self.outbox.last_error}"))
             if flag]
         sim.message = "; ".join(reasons) or "running"
         rec = self.recorder
