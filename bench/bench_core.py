@@ -141,6 +141,16 @@ def closed_form_tip(model, t, x0, amplitude=AMPLITUDE, frequency=FREQUENCY) -> n
 # 1. Single run
 # --------------------------------------------------------------------------------------------
 
+def per_mode_filter(stepper, x0, t, acc_start, acc_end):
+    """The batch path before the blocked scan (still its fallback for heavily damped modes): one
+    complex first-order ``lfilter`` per mode, on every mode; (η, η̇) like ``ModalStepper.run``."""
+    n = stepper.num_modes
+    eta, eta_dot = np.empty((n, t.size)), np.empty((n, t.size))
+    eta[:, 0], eta_dot[:, 0] = x0[:, 0], x0[:, 1]
+    stepper._run_complex(np.arange(n), x0, stepper._input_basis(t, acc_start, acc_end), eta, eta_dot, lfilter)
+    return eta, eta_dot
+
+
 def bench_single(zeta: float, repeat: int, step_repeat: int, ivp_repeat: int) -> dict:
     harmonics = paper_motion().harmonics
     # Set-up: model + stepper. The first call in the process is cold (Gauss nodes, imports).
@@ -171,18 +181,12 @@ def bench_single(zeta: float, repeat: int, step_repeat: int, ivp_repeat: int) ->
 
     # The previous batch path, kept as the fallback for heavily damped modes: one complex
     # first-order lfilter per mode (same numbers; timed here in the same run for the ratio).
-    n_modes = stepper.num_modes
+    def filtered():
+        return per_mode_filter(stepper, x0, t, acc_start, acc_end)
 
-    def per_mode_filter():
-        eta_f, eta_dot_f = np.empty((n_modes, t.size)), np.empty((n_modes, t.size))
-        eta_f[:, 0], eta_dot_f[:, 0] = x0[:, 0], x0[:, 1]
-        v = stepper._input_basis(t, acc_start, acc_end)
-        stepper._run_complex(np.arange(n_modes), x0, v, eta_f, eta_dot_f, lfilter)
-        return eta_f, eta_dot_f
-
-    per_mode_filter()
-    filter_median, _ = median_time(per_mode_filter, repeat)
-    filter_eta, filter_eta_dot = per_mode_filter()
+    filtered()
+    filter_median, _ = median_time(filtered, repeat)
+    filter_eta, filter_eta_dot = filtered()
     eta, eta_dot = batch()
     tip = eta.sum(axis=0)
     same_as_simulate = float(np.abs(simulate(motion, DURATION, DT, modal_model=model).tip_deflection - tip).max())
@@ -493,16 +497,10 @@ def bench_scaling(cases: list[tuple[int, int]], repeat: int) -> list[dict]:
         acc = np.full(t.size, ACCELERATION)
         x0 = InitialConditions().modal_state(model)
 
-        def per_mode_filter():
-            eta_f, eta_dot_f = np.empty((n, t.size)), np.empty((n, t.size))
-            eta_f[:, 0], eta_dot_f[:, 0] = x0[:, 0], x0[:, 1]
-            stepper._run_complex(np.arange(n), x0, stepper._input_basis(t, acc, acc), eta_f, eta_dot_f, lfilter)
-            return eta_f, eta_dot_f
-
         scan = stepper.run(x0, t, acc)
-        ref = per_mode_filter()
+        ref = per_mode_filter(stepper, x0, t, acc, acc)
         scan_s = min(median_time(lambda: stepper.run(x0, t, acc), repeat)[1])
-        filter_s = min(median_time(per_mode_filter, repeat)[1])
+        filter_s = min(median_time(lambda: per_mode_filter(stepper, x0, t, acc, acc), repeat)[1])
         diff = max(float(np.abs(a - b).max() / np.abs(b).max()) for a, b in zip(scan, ref))
         rows.append({"modes": n, "steps": steps, "scan_s": scan_s, "filter_s": filter_s,
                      "speedup": filter_s / scan_s, "max_rel_diff": diff})

@@ -304,6 +304,7 @@ class SimNode(Node):
         self._divert_until = 0.0  # monotonic time until which publishing goes through the outbox
         self._publish_share = 0.0  # share of the last tick's real time spent publishing directly
         self.diverted = 0  # times publishing went to the outbox (loop late while publishing dominated)
+        self._dropped_reported = self._failed_reported = 0  # outbox counters at the last diagnostics
         self._choose_publishing()
         self._anchor()
         self._last_tick = self._anchor_wall  # the run's wall time counts from the anchor
@@ -761,9 +762,9 @@ class SimNode(Node):
         self._overruns_reported = self.overruns
         late = recent_overruns > 0 or self.lost_real_time_s > self._lost_reported
         self._lost_reported = self.lost_real_time_s
-        shedding = self.outbox.dropped > getattr(self, "_dropped_reported", 0)
+        shedding = self.outbox.dropped > self._dropped_reported
         self._dropped_reported = self.outbox.dropped
-        failing = self.outbox.errors > getattr(self, "_failed_reported", 0)
+        failing = self.outbox.errors > self._failed_reported
         self._failed_reported = self.outbox.errors
         sim = DiagnosticStatus(name=f"{NODE_NAME}: simulator", hardware_id=NODE_NAME,
                                level=DiagnosticStatus.WARN if (large or late or shedding or failing)

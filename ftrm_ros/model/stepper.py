@@ -179,6 +179,12 @@ def scan_block_length(steps: int) -> int:
     return int(min(32, max(4, round(math.sqrt(steps / 25.0)))))
 
 
+def _complex_coordinate(mu: np.ndarray, state: np.ndarray) -> np.ndarray:
+    """z = (μ̄η − η̇)/(μ̄ − μ) of the states (m, 2) (``ModalStepper.run``)."""
+    mub = mu.conjugate()
+    return (mub * state[:, 0] - state[:, 1]) / (mub - mu)
+
+
 def _write_blocks(out: np.ndarray, modes: np.ndarray, values: np.ndarray, steps: int) -> None:
     """out[modes[r], 1 + bB + j] = values[j, r, b] for the first ``steps`` steps."""
     block = values.shape[0]
@@ -321,6 +327,18 @@ class ModalStepper:
             np.cos(theta, out=v[3::2])
         return v
 
+    def _eigenbasis(self, modes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """μ = ω(−ζ + i√(1−ζ²)) (m,) and w·G (m, q), w = (μ̄, −1)/(μ̄ − μ), of the under-damped ``modes``.
+
+        w·G maps the input basis v_k onto the complex coordinate's input: z_{k+1} = e^{μ dt} z_k + w·G v_k.
+        """
+        n = self.num_modes
+        omega, zeta = self.omega[modes], self.zeta[modes]
+        mu = omega * (-zeta + 1j * np.sqrt(1.0 - zeta * zeta))
+        mub = mu.conjugate()
+        gain = self._step_matrix[:, 2 * n:].reshape(n, 2, -1)[modes]  # G (m, 2, q)
+        return mu, (mub[:, None] * gain[:, 0] - gain[:, 1]) / (mub - mu)[:, None]
+
     def _mode_paths(self, block: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Mode indices (scanned, filtered one by one, over-damped) for block length B (``run``)."""
         paths = self._scan_cache.get(("paths", block))
@@ -337,13 +355,9 @@ class ModalStepper:
         tables = self._scan_cache.get(key)
         if tables is not None:
             return tables
-        n, dt = self.num_modes, self.dt
-        omega, zeta = self.omega[modes], self.zeta[modes]
-        mu = omega * (-zeta + 1j * np.sqrt(1.0 - zeta * zeta))
-        mub = mu.conjugate()
-        gain = self._step_matrix[:, 2 * n:].reshape(n, 2, -1)[modes]  # G (m, 2, q)
-        # 2w·G: the factor 2 of η = 2 Re z is carried through, so η = Re(p^j S) below.
-        weights = 2.0 * (mub[:, None] * gain[:, 0] - gain[:, 1]) / (mub - mu)[:, None]  # (m, q)
+        dt = self.dt
+        mu, weights = self._eigenbasis(modes)
+        weights = 2.0 * weights  # 2w·G: the factor 2 of η = 2 Re z is carried, so η = Re(p^j S) below
         j = np.arange(block)
         pole = np.exp(mu * dt)
         # p^j as powers of the rounded pole (not e^{μ j dt}): the scan then follows the same
@@ -385,8 +399,7 @@ class ModalStepper:
         are reused from the pool however long the run.
         """
         tables = self._scan_tables(modes, block)
-        mu = tables["mu"]
-        twice_z = 2.0 * (mu.conjugate() * x0[modes, 0] - x0[modes, 1]) / (mu.conjugate() - mu)
+        twice_z = 2.0 * _complex_coordinate(tables["mu"], x0[modes])
         steps = t.size - 1
         chunk = max(1, min(SCAN_MAX_CHUNK_BLOCKS, SCAN_CHUNK_COLUMNS // modes.size)) * block
         for first in range(0, steps, chunk):
@@ -461,18 +474,13 @@ class ModalStepper:
     def _run_complex(self, modes: np.ndarray, x0: np.ndarray, v: np.ndarray, eta: np.ndarray,
                      eta_dot: np.ndarray, lfilter) -> None:
         """η, η̇ of the under-damped ``modes``, each from one first-order complex filter (``run``)."""
-        n = self.num_modes
-        omega, zeta = self.omega[modes], self.zeta[modes]
-        mu = omega * (-zeta + 1j * np.sqrt(1.0 - zeta * zeta))
-        mub = mu.conjugate()
+        mu, weights = self._eigenbasis(modes)
         poles = np.exp(mu * self.dt)
-        gain = self._step_matrix[:, 2 * n:].reshape(n, 2, -1)[modes]  # G (m, 2, q)
-        # w·f_k = w·G v_k for all modes and steps in one product, w = (μ̄, −1)/(μ̄ − μ).
-        weights = (mub[:, None] * gain[:, 0] - gain[:, 1]) / (mub - mu)[:, None]
+        # w·f_k = w·G v_k for all modes and steps in one product.
         drive = np.empty((modes.size, v.shape[1]), dtype=complex)
         drive.real = weights.real @ v  # two real products: numpy's complex @ real is ~25× slower
         drive.imag = weights.imag @ v
-        z0 = (mub * x0[modes, 0] - x0[modes, 1]) / (mub - mu)
+        z0 = _complex_coordinate(mu, x0[modes])
         for row, i in enumerate(modes):
             z, _ = lfilter([1.0], [1.0, -poles[row]], drive[row], zi=[poles[row] * z0[row]])  # z_1 … z_{N−1}
             eta[i, 1:] = 2.0 * z.real
