@@ -5,7 +5,7 @@ reports RSS growth (target <= 10 MB after warm-up), overruns and the achieved re
 
 It starts the installed ``sim`` executable (default scenario, dt = 1 ms, 1 kHz publishing, real
 time, recording to ``--record`` or a temporary folder) in a private ROS domain with localhost
-discovery, and watches it from a probe in this process (``bench/flood.py``'s ``Probe``):
+discovery, and watches it from a probe in this process (``ftrm_ros.testing.Probe``):
 
 - RSS (``VmRSS``) and CPU of the node every second; the growth is measured from the end of the
   warm-up (``--warmup`` s, default 60 s or a tenth of the run, whichever is shorter) to the end,
@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import random
 import re
 import signal
 import sys
@@ -37,8 +36,9 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import flood  # noqa: E402
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # never talk to other graphs
+
+from ftrm_ros import testing  # noqa: E402  (the probe, process helpers, window_stats)
 
 
 def slope_mb_per_min(samples: list[tuple[float, float]]) -> float | None:
@@ -55,18 +55,18 @@ def run_soak(minutes: float, domain_id: int, record_dir: Path, warmup_s: float |
              executor: str = "single", progress=print) -> dict:
     duration = 60.0 * minutes
     warmup = min(60.0, duration / 10.0) if warmup_s is None else warmup_s
-    env = flood.child_env(domain_id)
-    cmd = [flood.sim_executable(), "--executor", executor, "--ros-args", "-p", "sim.dt:=0.001",
+    env = testing.child_env(domain_id)
+    cmd = [testing.sim_executable(), "--executor", executor, "--ros-args", "-p", "sim.dt:=0.001",
            "-p", "sim.publish_rate:=1000.0", "-p", "sim.realtime_factor:=1.0", "-p", f"record.path:={record_dir}/"]
     work = Path(tempfile.mkdtemp(prefix="ftrm_soak_"))
     out_path, err_path = work / "sim.stdout", work / "sim.stderr"
     with open(out_path, "w") as out, open(err_path, "w") as err:
-        sim = flood.spawn(cmd, env, stdout=out, stderr=err)
+        sim = testing.spawn(cmd, env, stdout=out, stderr=err)
     probe = rss = None
     result: dict = {"minutes": minutes, "warmup_s": warmup, "executor": executor}
     try:
-        probe = flood.Probe(domain_id)
-        rss = flood.RssSampler(sim.pid, period=1.0)
+        probe = testing.Probe(domain_id)
+        rss = testing.RssSampler(sim.pid, period=1.0)
         alive = lambda: sim.poll() is None  # noqa: E731
         probe.wait_for(lambda: len(probe.diagnostics) >= 2, 60, "the node's first diagnostics", alive)
         t_start = time.monotonic()
@@ -76,10 +76,10 @@ def run_soak(minutes: float, domain_id: int, record_dir: Path, warmup_s: float |
         next_report = t_start + 60.0
         while time.monotonic() < t_end:
             if not alive():
-                raise flood.NodeDied("the node exited during the soak")
+                raise testing.NodeDied("the node exited during the soak")
             time.sleep(min(1.0, max(0.0, t_end - time.monotonic())))  # sampling period of this monitor
             if time.monotonic() >= next_report or time.monotonic() >= t_end:
-                w = flood.window_stats(probe, rss, next_report - 60.0, time.monotonic())
+                w = testing.window_stats(probe, rss, next_report - 60.0, time.monotonic())
                 row = {"minute": len(minute_rows) + 1, "loop_rate_pct": w.get("loop_rate_pct"),
                        "rss_mb": w.get("rss_end_mb"), "overruns": w.get("diag_overruns"),
                        "lost_real_time_s": w.get("diag_lost_real_time_s"), "node_cpu_pct": w.get("node_cpu_pct"),
@@ -94,7 +94,7 @@ def run_soak(minutes: float, domain_id: int, record_dir: Path, warmup_s: float |
                          f"recorded {row['recorded']} dropped {row['dropped']}")
                 next_report += 60.0
         t_stop = time.monotonic()
-        whole = flood.window_stats(probe, rss, t_warm, t_stop)
+        whole = testing.window_stats(probe, rss, t_warm, t_stop)
         after_warm = [(t, v) for t, v in rss.samples if t >= t_warm]
         diag = probe.diagnostics[-1][1]
         diag_rtf = [float(d["achieved_realtime_factor"]) for t, d in probe.diagnostics if t >= t_warm]
@@ -116,14 +116,14 @@ def run_soak(minutes: float, domain_id: int, record_dir: Path, warmup_s: float |
             "recording_error": diag.get("recording_error", ""), "per_minute": minute_rows})
         probe.close()
         probe = None
-        flood.kill_group(sim, signal.SIGINT, wait=120)
+        testing.kill_group(sim, signal.SIGINT, wait=120)
         result["exit_code"] = sim.returncode
     finally:
         if rss is not None:
             rss.stop()
         if probe is not None:
             probe.close()
-        flood.kill_group(sim)
+        testing.kill_group(sim)
     stdout = out_path.read_text()
     result["node_summary"] = stdout.strip().splitlines()[-6:]
     files = sorted(Path(record_dir).glob("*.mcap"))
@@ -150,12 +150,13 @@ def main(argv=None) -> int:
     parser.add_argument("--warmup", type=float, default=None, help="warm-up [s] (default min(60, run/10))")
     parser.add_argument("--record", type=Path, default=None, help="recording folder (default: a temporary one)")
     parser.add_argument("--keep", action="store_true", help="keep the recording of a temporary folder")
-    parser.add_argument("--domain", type=int, default=None)
+    parser.add_argument("--domain", type=int, default=None,
+                        help="ROS domain id (default: a free one in 1..101, reserved like the tests')")
     parser.add_argument("--executor", choices=("single", "events"), default="single")
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--check", action="store_true", help="exit 1 unless RSS growth <= 10 MB and exit code 0")
     args = parser.parse_args(argv)
-    domain = args.domain if args.domain is not None else random.Random().randint(1, 200)
+    domain = args.domain if args.domain is not None else testing.reserve_domain_id()
     record = args.record or Path(tempfile.mkdtemp(prefix="ftrm_soak_rec_"))
     record.mkdir(parents=True, exist_ok=True)
     print(f"soak: {args.minutes:g} min at 1 kHz with recording to {record}/, domain {domain}, "

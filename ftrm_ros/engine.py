@@ -26,8 +26,9 @@ step indices at which its inputs were applied (re-simulation).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -103,7 +104,7 @@ class Reference:
         rdd = (e00 * p0 + e10 * h * v0 + e01 * p1 + e11 * h * v1) / h**2
         return float(r), float(rd), float(rdd)
 
-    def shifted(self, offset: float) -> "Reference":
+    def shifted(self, offset: float) -> Reference:
         """The same reference with its times moved by ``offset`` [s]."""
         return Reference(self.times + offset, self.positions, self.velocities, self.accelerations)
 
@@ -228,7 +229,17 @@ class Engine:
         model of the latter is built too, e.g. ``forcing: paper`` with a tip mass is refused.
         """
         live = {n: v for n, v in changes.items() if SPEC_BY_NAME.get(n) and SPEC_BY_NAME[n].applies == "live"}
-        validate({**self.config, **live})
+        try:
+            validate({**self.config, **live})
+        except ParameterError as err:
+            # Refused only because of the running dt while another waits for the reset: say so.
+            dt = {**self._pending_reset, **changes}.get("sim.dt", self.config["sim.dt"])
+            try:
+                validate({**self.config, **live, "sim.dt": dt})
+            except ParameterError:
+                raise err from None
+            raise ParameterError(err.name, err.value, f"{err.allowed}; the live value applies now, "
+                                                      f"sim.dt = {dt!r} only at the next reset") from None
         candidate = validate({**self.config, **self._pending_reset, **changes})
         if build or any(SPEC_BY_NAME[n].applies == "reset" for n in changes):
             self._build(candidate)
@@ -247,7 +258,8 @@ class Engine:
             merged.update(live)
             config = validate(merged)
             if any(n.startswith(("disturbance.", "stability.")) for n in live):
-                # A new ε keeps the disturbance's phase εt + φ continuous (so s and ṡ do not jump):
+                # A new ε keeps the disturbance's phase εt + φ continuous (s does not jump; ṡ changes by
+                # γ(ε_new − ε_old) cos θ):
                 # the engine adds (ε_old − ε_new) t to φ. γ or φ themselves change at once.
                 self._phase_offset += (self.config["disturbance.frequency"] - config["disturbance.frequency"]) * self.time
                 self.stepper, self.margins, self.harmonics = self._build_stepper(self.modal, config, self._phase_offset)

@@ -8,12 +8,16 @@ Two levels:
   oversized arrays, wrong joint names, times going backwards; accepted references are tracked
   by the engine and must keep every output finite;
 - a live node (in-process, own domain) fed a few hundred such messages through DDS: it never dies,
-  never publishes a non-finite value, counts every rejection, logs rate-limited warnings that say
-  why, and keeps real time.
+  never publishes a non-finite value, counts every rejection, and logs rate-limited warnings that
+  say why (at most one a second by the node's own log stamps).
 
 A trajectory of 10^6 points: through the engine function here; through a node subprocess in
-``bench/flood.py --huge-trajectory 1000000`` (it takes the node tens of seconds, see RELIABILITY.md);
+``bench/flood.py --huge-trajectory 1000000`` (refused on its byte length, see RELIABILITY.md);
 a smaller oversized one goes through the in-process node below.
+
+No assertion here is on a wall-clock quantity: whether the node keeps real time under these
+inputs, and how long an oversized message holds its executor, is measured by
+``bench/bench_faults.py --check`` (scenarios ``hostile_messages`` and ``oversized_trajectory``).
 """
 from __future__ import annotations
 
@@ -21,32 +25,38 @@ import copy
 import functools
 import math
 import random
-import sys
+import re
 import threading
-import time
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from conftest import call_service
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ftrm_ros.engine import (SETPOINT_HORIZON_S, MAX_ACCELERATION, MAX_POSITION, MAX_TRAJECTORY_DURATION, MAX_TRAJECTORY_POINTS,
-                             MAX_VELOCITY, Engine, InputError, make_trajectory,
-                             reference_from_message)
+from ftrm_ros.engine import (
+    MAX_ACCELERATION,
+    MAX_POSITION,
+    MAX_TRAJECTORY_DURATION,
+    MAX_TRAJECTORY_POINTS,
+    MAX_VELOCITY,
+    SETPOINT_HORIZON_S,
+    Engine,
+    InputError,
+    make_trajectory,
+    reference_from_message,
+)
+from ftrm_ros.testing import hostile_messages, special_floats, subscription_matched, trajectory_cdr
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+#: Generous: other jobs load the machine.
+WAIT_S = 30.0
 
 # ---------------------------------------------------------------------------------------------
 # adversarial values
 # ---------------------------------------------------------------------------------------------
 
-SPECIAL = [math.nan, -math.nan, math.inf, -math.inf, 0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308,
-           1e-300, 1e300, -1e300, 1.7976931348623157e308, -1.7976931348623157e308,
-           MAX_POSITION, -MAX_POSITION, math.nextafter(MAX_POSITION, math.inf), MAX_VELOCITY,
-           math.nextafter(MAX_VELOCITY, math.inf), MAX_ACCELERATION, math.nextafter(MAX_ACCELERATION, math.inf),
-           0.05, -0.05, 1.0]
+SPECIAL = special_floats()
 floats = st.one_of(st.sampled_from(SPECIAL), st.floats(allow_nan=True, allow_infinity=True),
                    st.floats(-2 * MAX_POSITION, 2 * MAX_POSITION))
 arrays = st.lists(floats, max_size=4)
@@ -184,7 +194,7 @@ def valid_references():
     return st.one_of(setpoint, st.builds(trajectory, steps, st.booleans()))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _engine(bandwidth: float, max_acc: float) -> Engine:
     return Engine({"motion.profile": "setpoint", "stage.servo_bandwidth": bandwidth,
                    "stage.max_acceleration": max_acc})
@@ -211,7 +221,7 @@ def test_a_trajectory_of_a_million_points_is_rejected_by_the_engine():
     positions = [[0.0]] * n
     with pytest.raises(InputError, match=r"1000000 points, more than"):
         make_trajectory(0.0, ["stage"], np.arange(n) * 1e-3, positions)
-    from flood import trajectory_cdr  # bench/flood.py's CDR builder, checked against rclpy here
+    # ftrm_ros.testing's CDR builder (used below and by the bench), checked against rclpy here.
     from rclpy.serialization import deserialize_message
     from trajectory_msgs.msg import JointTrajectory
     for count in (1, 2, 7):
@@ -241,6 +251,7 @@ def test_make_trajectory_reports_mismatched_lengths_as_input_errors():
 
 def start_sim(ros, **params):
     from rclpy.parameter import Parameter
+
     from ftrm_ros.node import SimNode
     return ros.add(SimNode(context=ros.context,
                            parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]))
@@ -253,40 +264,11 @@ class Sink:
         from rclpy.qos import QoSProfile
         self.messages = []
         self.event = threading.Event()
-        node.create_subscription(msg_type, topic, self._on, QoSProfile(depth=depth, **qos))
+        self.subscription = node.create_subscription(msg_type, topic, self._on, QoSProfile(depth=depth, **qos))
 
     def _on(self, msg):
         self.messages.append(msg)
         self.event.set()
-
-
-def random_messages(rng: random.Random, count: int):
-    """Adversarial setpoints and trajectories as ROS messages, seeded."""
-    from builtin_interfaces.msg import Duration
-    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-
-    def value():
-        return rng.choice(SPECIAL) if rng.random() < 0.6 else rng.uniform(-0.2, 0.2)
-
-    def values(n=None):
-        return [value() for _ in range(rng.choice([0, 1, 1, 1, 2, 5]) if n is None else n)]
-
-    for _ in range(count):
-        if rng.random() < 0.5:
-            yield "setpoint", JointTrajectoryPoint(positions=values(), velocities=values() if rng.random() < 0.3 else [],
-                                                   accelerations=values() if rng.random() < 0.2 else [])
-            continue
-        names = rng.choice([["stage"], [], ["x"], ["x", "stage"], ["stage", "stage"], [""]])
-        width = max(len(names), 1)
-        t, points = 0, []
-        for _ in range(rng.choice([0, 1, 2, 5, 20])):
-            step = rng.choice([1_000_000, 250_000_000, 0, -1_000_000_000, 1])  # some go backwards
-            t = max(t + step, rng.choice([t + step, 0]))
-            width_here = width if rng.random() < 0.9 else width + 1
-            points.append(JointTrajectoryPoint(
-                positions=[value() if rng.random() < 0.3 else rng.uniform(-0.1, 0.1) for _ in range(width_here)],
-                time_from_start=Duration(sec=t // 1_000_000_000, nanosec=t % 1_000_000_000)))
-        yield "trajectory", JointTrajectory(joint_names=names, points=points)
 
 
 def test_live_node_survives_hostile_messages_and_warns_with_reasons(ros):
@@ -295,9 +277,11 @@ def test_live_node_survives_hostile_messages_and_warns_with_reasons(ros):
     from rcl_interfaces.msg import Log
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
     from sensor_msgs.msg import JointState
-    from visualization_msgs.msg import Marker
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    from visualization_msgs.msg import Marker
+
+    from ftrm_ros.node import NODE_NAME
     probe = ros.probe()
     rosout = Sink(probe, Log, "/rosout", reliability=ReliabilityPolicy.RELIABLE)
     streams = {"tip": Sink(probe, Vector3Stamped, "/tip/deflection"),
@@ -313,11 +297,11 @@ def test_live_node_survives_hostile_messages_and_warns_with_reasons(ros):
     pubs = {"setpoint": probe.create_publisher(JointTrajectoryPoint, "/stage/setpoint", 10),
             "trajectory": probe.create_publisher(JointTrajectory, "/stage/trajectory", 10)}
     ros.wait_for(lambda: all(p.get_subscription_count() > 0 for p in pubs.values())
-                 and sim.count_publishers("/stage/setpoint") > 0 and streams["tip"].messages,
-                 event=streams["tip"].event, what="matched both ways")
-    wall0, sim0, lost0 = time.monotonic(), sim.now_ns, sim.lost_real_time_s
+                 and sim.count_publishers("/stage/setpoint") > 0 and sim.count_publishers("/stage/trajectory") > 0
+                 and subscription_matched(probe, rosout.subscription, NODE_NAME) and streams["tip"].messages,
+                 timeout=WAIT_S, event=streams["tip"].event, what="inputs, /rosout and the tip stream matched both ways")
     rejected = accepted = 0
-    for kind, msg in random_messages(random.Random(20260606), 250):
+    for kind, msg in hostile_messages(random.Random(20260606), 250):
         try:
             reference_from_message(kind, msg)
             good = True
@@ -327,57 +311,96 @@ def test_live_node_survives_hostile_messages_and_warns_with_reasons(ros):
         pubs[kind].publish(msg)
         if good:
             accepted += 1
-            ros.wait_for(lambda: sim.engine.reference is not before_ref, what=f"{kind} applied")
+            ros.wait_for(lambda: sim.engine.reference is not before_ref, timeout=WAIT_S,  # noqa: B023
+                         what=f"{kind} applied")
         else:
             rejected += 1
-            ros.wait_for(lambda: sim.rejected_inputs == before_rejected + 1, what=f"{kind} rejected")
+            ros.wait_for(lambda: sim.rejected_inputs == before_rejected + 1, timeout=WAIT_S,  # noqa: B023
+                         what=f"{kind} rejected")
+    assert accepted > 20 and rejected > 100, (accepted, rejected)
+    assert sim.rejected_inputs == rejected, "every rejection counted once, and only rejections"
     # A burst of bad setpoints as fast as possible: the warnings stay rate-limited.
     for _ in range(500):
         pubs["setpoint"].publish(JointTrajectoryPoint(positions=[math.nan]))
+    ros.wait_for(lambda: sim.rejected_inputs > rejected, timeout=WAIT_S, what="the burst's rejections counted")
     count = len(streams["tip"].messages)
-    ros.wait_for(lambda: len(streams["tip"].messages) > count + 100, event=streams["tip"].event,
+    ros.wait_for(lambda: len(streams["tip"].messages) > count + 100, timeout=WAIT_S, event=streams["tip"].event,
                  what="still publishing after the burst")
-    wall, simulated = time.monotonic() - wall0, (sim.now_ns - sim0) * 1e-9
+    ros.wait_for(lambda: all(s.messages for s in streams.values()), timeout=WAIT_S,
+                 what="a message on every stream: " + ", ".join(f"{k} {len(s.messages)}" for k, s in streams.items()))
     assert ros.error is None and not sim.done and sim.loop_error is None
-    assert sim.rejected_inputs >= rejected and accepted > 20 and rejected > 100
     # Never a non-finite value out.
     assert all(finite(m.vector.x, m.vector.y, m.vector.z) for m in streams["tip"].messages)
     assert all(finite(m.point.x, m.point.y, m.point.z) for m in streams["pos"].messages)
     assert all(finite(*m.position, *m.velocity, *m.effort) for m in streams["joints"].messages)
+    assert all(m.data for m in streams["modes"].messages + streams["margins"].messages), "an empty array"
     assert all(finite(*m.data) for m in streams["modes"].messages + streams["margins"].messages)
+    assert any(m.points for m in streams["marker"].messages), "no marker with points"
     assert all(finite(p.x, p.y, p.z) for m in streams["marker"].messages for p in m.points)
-    assert streams["margins"].messages and streams["marker"].messages
-    for m in streams["diag"].messages:
-        for status in m.status:
-            assert not any(kv.value.lower() in ("nan", "inf", "-inf") for kv in status.values)
-    # Rate-limited warnings that say why.
-    warnings = [m.msg for m in rosout.messages if m.name == "ftrm_sim" and "rejected stage/" in m.msg]
+    statuses = [kv.value for m in streams["diag"].messages for status in m.status for kv in status.values]
+    assert statuses, "no diagnostic values"
+    assert not any(v.lower() in ("nan", "inf", "-inf") for v in statuses)
+    # Warnings that say why, rate-limited: consecutive ones at least ~1 s apart by the node's own
+    # log stamps (the throttle period; a burst of 500 would otherwise log within milliseconds).
+    warnings = sorted((m.stamp.sec + 1e-9 * m.stamp.nanosec, m.msg) for m in rosout.messages
+                       if m.name == NODE_NAME and "rejected stage/" in m.msg)
     assert warnings, "no warning for rejected inputs"
-    assert len(warnings) <= wall / 1.0 + 2, f"{len(warnings)} warnings in {wall:.1f} s: not rate-limited"
-    assert all(m.split(" message: ", 1)[1].strip() for m in warnings), warnings
-    # Real time kept while all this went on.
-    assert simulated >= 0.9 * wall, f"simulated {simulated:.2f} s in {wall:.2f} s of wall time"
-    assert sim.lost_real_time_s - lost0 <= 0.25
-    print(f"\n{accepted} accepted, {rejected} rejected through DDS, {len(warnings)} warnings in {wall:.1f} s, "
-          f"real-time factor {simulated / wall:.3f}")
+    assert all(text.split(" message: ", 1)[1].strip() for _, text in warnings), warnings
+    gaps = [b[0] - a[0] for a, b in zip(warnings, warnings[1:])]
+    assert all(g >= 0.5 for g in gaps), \
+        f"{len(warnings)} warnings, the closest {min(gaps):.4f} s apart: not rate-limited to one a second"
+    assert len(warnings) < sim.rejected_inputs
+    print(f"\n{accepted} accepted, {rejected} rejected through DDS, then {sim.rejected_inputs - rejected} of a "
+          f"burst of 500; {len(warnings)} warnings")
 
 
-def test_oversized_trajectory_is_rejected_without_stalling_the_node(ros):
-    from flood import trajectory_cdr
-    from trajectory_msgs.msg import JointTrajectory
+#: Every point of ``trajectory_cdr`` is 32 bytes: 30 000 points (0.96 MB) are decoded and refused
+#: on their count; 70 000 (2.24 MB) are over MAX_TRAJECTORY_BYTES and refused on their length.
+OVERSIZED = [(MAX_TRAJECTORY_POINTS + 20_000, rf"trajectory has {MAX_TRAJECTORY_POINTS + 20_000} points, more than "
+                                              rf"{MAX_TRAJECTORY_POINTS}$"),
+             (70_000, r"message of 2240040 bytes is larger than 2000000 \(about 10000 points\): refused without "
+                      r"decoding it$")]
+
+
+@pytest.mark.parametrize("points, reason", OVERSIZED, ids=["too-many-points", "too-many-bytes"])
+def test_oversized_trajectory_is_rejected_with_the_reason(ros, points, reason):
+    """A trajectory over MAX_TRAJECTORY_POINTS is refused (bug 1: one of 10^6 points held the
+    executor for half a minute; now one over MAX_TRAJECTORY_BYTES is refused on its byte length,
+    before decoding); the reference is unchanged, and afterwards the node answers a service and
+    follows a setpoint. How long the executor was held: ``bench/bench_faults.py oversized_trajectory``."""
+    from rcl_interfaces.msg import Log
+    from rcl_interfaces.srv import GetParameters
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from ftrm_ros.engine import MAX_TRAJECTORY_BYTES
+    from ftrm_ros.node import NODE_NAME
     probe = ros.probe()
+    rosout = Sink(probe, Log, "/rosout")
     sim = start_sim(ros, **{"motion.profile": "setpoint", "sim.publish_rate": 100.0})
     pub = probe.create_publisher(JointTrajectory, "/stage/trajectory", 1)
-    ros.wait_for(lambda: pub.get_subscription_count() > 0
-                 and sim.count_publishers("/stage/trajectory") > 0, what="matched both ways")
-    data = trajectory_cdr(MAX_TRAJECTORY_POINTS + 20_000)  # ~3.8 MB of CDR
-    steps0, wall0 = sim.engine.step_index, time.monotonic()
+    setpoint = probe.create_publisher(JointTrajectoryPoint, "/stage/setpoint", 1)
+    ros.wait_for(lambda: pub.get_subscription_count() > 0 and setpoint.get_subscription_count() > 0
+                 and sim.count_publishers("/stage/trajectory") > 0
+                 and subscription_matched(probe, rosout.subscription, NODE_NAME),
+                 timeout=WAIT_S, what="the inputs and /rosout matched both ways")
+    data = trajectory_cdr(points)
+    assert (len(data) > MAX_TRAJECTORY_BYTES) == ("bytes" in reason), len(data)
+    steps0, ref0 = sim.engine.step_index, sim.engine.reference
     pub.publish(data)
-    ros.wait_for(lambda: sim.rejected_inputs == 1, timeout=60, what="the rejection")
-    took = time.monotonic() - wall0
+    ros.wait_for(lambda: sim.rejected_inputs == 1, timeout=WAIT_S, what="the rejection")
+    prefix = "rejected stage/trajectory message: "
+    ros.wait_for(lambda: any(m.msg.startswith(prefix) for m in rosout.messages), timeout=WAIT_S,
+                 event=rosout.event, what="the rejection's warning on /rosout")
+    warning = next(m.msg for m in rosout.messages if m.msg.startswith(prefix))
+    assert re.fullmatch(re.escape(prefix) + reason, warning), warning
     assert ros.error is None and not sim.done
-    rate = (sim.engine.step_index - steps0) * sim.engine.dt / took
-    # The physics thread keeps its pace in-process (it gets the GIL between the message's Python
-    # objects); the executor, which also serves parameters, services and setpoints, is stuck.
-    assert rate >= 0.9, f"real-time factor {rate:.3f} while the trajectory was handled"
-    assert took < 1.0, f"the executor was busy {took:.2f} s with a message it then rejected"
+    assert sim.engine.reference is ref0, "the refused trajectory became the reference"
+    # The executor is free again: a service answers, a setpoint is applied, the physics steps on.
+    client = probe.create_client(GetParameters, f"/{NODE_NAME}/get_parameters")
+    reply = call_service(client, GetParameters.Request(names=["motion.profile"]), timeout=WAIT_S)
+    assert reply.values[0].string_value == "setpoint"
+    before = sim.engine.reference
+    setpoint.publish(JointTrajectoryPoint(positions=[0.01]))
+    ros.wait_for(lambda: sim.engine.reference is not before, timeout=WAIT_S, what="a setpoint after the refusal")
+    assert sim.engine.reference.positions.tolist() == [0.01]
+    assert sim.engine.step_index > steps0 and sim.rejected_inputs == 1 and sim.loop_error is None
