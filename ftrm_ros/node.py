@@ -36,8 +36,16 @@ import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, Parameter, ParameterDescriptor,
-                                ParameterEvent, ParameterType, ParameterValue, SetParametersResult)
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    Parameter,
+    ParameterDescriptor,
+    ParameterEvent,
+    ParameterType,
+    ParameterValue,
+    SetParametersResult,
+)
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -52,7 +60,7 @@ from visualization_msgs.msg import Marker
 
 from .engine import MAX_TRAJECTORY_BYTES, MAX_TRAJECTORY_POINTS, Engine, InputError, reference_from_message
 from .model.errors import ParameterError
-from .parameters import SPECS, SPEC_BY_NAME
+from .parameters import SPEC_BY_NAME, SPECS
 
 NODE_NAME = "ftrm_sim"
 
@@ -655,7 +663,14 @@ class SimNode(Node):
         if self._publish_direct:  # decided once a tick by the physics thread (``_choose_publishing``)
             data = None if self.recorder is None else serialize_message(msg)
             start = time.perf_counter()
-            pub.publish(msg if data is None else data)
+            try:
+                pub.publish(msg if data is None else data)
+            except Exception:  # noqa: BLE001 - re-raised unless the context is down
+                if self.context.ok():
+                    raise
+                # SIGINT/SIGTERM shut the context down mid-step: nobody can receive this any
+                # more, but the step is counted, so it is still recorded (below) and the loop
+                # ends at its next check of the context.
             self._tick_publish_s += time.perf_counter() - start
         else:
             data = serialize_message(msg)
@@ -867,6 +882,7 @@ def main(argv: list[str] | None = None) -> int:
             executor = EventsExecutor()
         else:
             executor = SingleThreadedExecutor()
+        node.get_logger().info(f"spinning with the {type(executor).__name__}")
         executor.add_node(node)
         while rclpy.ok() and not node.done:
             executor.spin_once(timeout_sec=0.1)

@@ -1,15 +1,23 @@
 """The installed `sim` executable as a separate process, found the way `ros2 run` finds it."""
 import os
+import re
 import signal
 import subprocess
-import time
+import threading
 from pathlib import Path
 
 import pytest
 from ament_index_python.packages import get_package_prefix
-from mcap.reader import make_reader
-
 from conftest import next_domain_id
+from mcap.reader import SeekingReader
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+DT_NS = 1_000_000  # sim.dt default
+#: The high-rate streams at the default sim.publish_rate of 1 kHz: one message every step.
+STREAMS = ("/tip/deflection", "/tip/position", "/joint_states", "/modes")
+#: Every topic the node declares in its recording (node.py ``_register_recording``).
+RECORDED_TOPICS = {*STREAMS, "/stability/margins", "/diagnostics", "/beam/marker", "/clock",
+                   "/stage/setpoint", "/stage/trajectory", "/parameter_events", "/ftrm_sim/events"}
 
 
 def sim_executable() -> Path:
@@ -17,19 +25,85 @@ def sim_executable() -> Path:
     return Path(get_package_prefix("ftrm_ros")) / "lib" / "ftrm_ros" / "sim"
 
 
-def run_env():
+def run_env(domain_id=None):
     env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(next_domain_id())
+    env["ROS_DOMAIN_ID"] = str(next_domain_id() if domain_id is None else domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     return env
 
 
-def read_summary(path):
+def simulated_steps(stdout: str) -> int:
+    """The step count of the node's closing summary ("simulated T s (N steps since the last reset)")."""
+    found = re.search(r"simulated (\d+\.\d{3}) s \((\d+) steps since the last reset\)", stdout)
+    assert found, f"no summary line in the node's output:\n{stdout}"
+    seconds, steps = float(found.group(1)), int(found.group(2))
+    assert seconds == pytest.approx(steps * DT_NS * 1e-9, abs=5e-4)
+    return steps
+
+
+def expected_counts(steps: int) -> dict:
+    """Messages per topic after ``steps`` steps of 1 ms (no reset, no inputs, no /clock).
+
+    Streams every step (1 kHz); margins once at start-up and every 100 ms; diagnostics every
+    1 s; the marker on the first step at or after each multiple of 1/30 s (33 333 333 ns):
+    one per multiple within the run. One parameter event (the initial set), nothing else.
+    """
+    end_ns = steps * DT_NS
+    counts = {topic: steps for topic in STREAMS}
+    counts.update({"/stability/margins": 1 + end_ns // 100_000_000, "/diagnostics": end_ns // 1_000_000_000,
+                   "/beam/marker": end_ns // 33_333_333, "/parameter_events": 1, "/clock": 0,
+                   "/stage/setpoint": 0, "/stage/trajectory": 0, "/ftrm_sim/events": 0})
+    return counts
+
+
+#: What one step publishes (and records), in the node's order (``_one_step``), at 1 kHz.
+
+
+def check_complete_recording(path: Path, stdout: str) -> int:
+    """The recording of a run without inputs is complete and consistent with its summary line;
+    returns the number of steps simulated.
+
+    """
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.serialization import deserialize_message
+    steps = simulated_steps(stdout)
+    data = path.read_bytes()
+    assert data.startswith(MCAP_MAGIC) and data.endswith(MCAP_MAGIC), "MCAP magic missing at the start or the end"
     with open(path, "rb") as f:
-        reader = make_reader(f)
+        reader = SeekingReader(f)  # reads the footer, then the summary section it points to
+        assert reader.get_header().profile == "ros2"
         summary = reader.get_summary()
-        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
-    return summary, metadata
+        assert summary is not None and summary.statistics is not None and summary.chunk_indexes
+        stats = summary.statistics
+        assert {m.name for m in reader.iter_metadata()} >= {"rosbag2", "ftrm_ros.parameters"}
+        topic_of = {cid: channel.topic for cid, channel in summary.channels.items()}
+        assert sorted(topic_of.values()) == sorted(RECORDED_TOPICS)  # each once
+        counts = {topic_of[cid]: stats.channel_message_counts.get(cid, 0) for cid in topic_of}
+        expected = expected_counts(steps)
+        assert counts == expected, f"after {steps} steps"
+        total = sum(expected.values())
+        assert stats.message_count == total
+        recorded = re.search(r"recorded (\d+) messages to (\S+)(.*)", stdout)
+        assert recorded and int(recorded.group(1)) == total and "dropped" not in recorded.group(3), stdout
+        # In file order: log times never decrease; per topic the sequence counts every write (no
+        # gap: nothing dropped); the tip deflection is stamped at every step, 1 ms apart.
+        last_log, sequences, tip_stamps = 0, {}, []
+        for _, channel, message in reader.iter_messages(log_time_order=False):
+            assert message.log_time >= last_log, f"log time goes back on {channel.topic}"
+            last_log = message.log_time
+            sequences.setdefault(channel.topic, []).append(message.sequence)
+            if channel.topic == "/tip/deflection":
+                stamp = deserialize_message(message.data, Vector3Stamped).header.stamp
+                tip_stamps.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
+                assert tip_stamps[-1] == message.log_time
+        assert sum(map(len, sequences.values())) == total
+        assert sequences == {t: list(range(1, n + 1)) for t, n in expected.items() if n}
+        assert tip_stamps == [k * DT_NS for k in range(1, expected["/tip/deflection"] + 1)]
+        # The last message is logged at the end of the run (the last recorded step's time).
+        end_ns = expected["/tip/deflection"] * DT_NS  # published first at every step
+        assert last_log == stats.message_end_time == max(end_ns, 1)
+        assert stats.message_start_time == 1  # start-up records at node time 0 are logged at 1 ns
+    return steps
 
 
 def test_runs_for_duration_records_and_exits_zero(tmp_path):
@@ -39,41 +113,48 @@ def test_runs_for_duration_records_and_exits_zero(tmp_path):
                           env=run_env(), capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert "simulated 1.000 s" in proc.stdout and "peak |w(L)|" in proc.stdout
-    summary, metadata = read_summary(out)
-    topics = {c.topic: summary.statistics.channel_message_counts.get(c.id, 0) for c in summary.channels.values()}
-    assert topics["/tip/deflection"] == 1000
-    assert "rosbag2" in metadata and "ftrm_ros.parameters" in metadata
+    assert check_complete_recording(out, proc.stdout) == 1000
+
+
+def _drain(stream, sink):
+    for line in stream:
+        sink.append(line)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_signal_stops_cleanly_with_a_complete_recording(tmp_path, sig):
-    import rclpy
-    from rclpy.context import Context
-    env = run_env()
+def test_signal_stops_cleanly_with_a_complete_recording(ros, tmp_path, sig):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_srvs.srv import Trigger
     out = tmp_path / "run.mcap"
     proc = subprocess.Popen([str(sim_executable()), "--ros-args", "-p", f"record.path:={out}"],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    context = Context()
-    rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
+                            env=run_env(ros.domain_id), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    stdout, stderr = [], []
+    readers = [threading.Thread(target=_drain, args=(proc.stdout, stdout), daemon=True),
+               threading.Thread(target=_drain, args=(proc.stderr, stderr), daemon=True)]
+    for reader in readers:
+        reader.start()
     try:
-        probe = rclpy.create_node("probe", context=context)
-        # Wait on graph events until the sim node is in our graph cache, then for its reset
-        # service; the signal may still land while it finishes its set-up, which must be clean too.
-        deadline = time.monotonic() + 30
-        while not probe.wait_for_node("/ftrm_sim", 1.0):
-            assert time.monotonic() < deadline and proc.poll() is None, "sim did not come up"
-        from std_srvs.srv import Trigger
-        assert probe.create_client(Trigger, "/reset").wait_for_service(timeout_sec=30)
+        probe = ros.probe()
+        diagnostics = []
+        got = threading.Event()
+        probe.create_subscription(DiagnosticArray, "/diagnostics", lambda m: (diagnostics.append(m), got.set()), 10)
+        # Up and running: its reset service answers and it has simulated 1 s (first diagnostics),
+        # so that the recording holds every kind of message before the signal lands.
+        assert probe.create_client(Trigger, "/reset").wait_for_service(timeout_sec=30), "sim did not come up"
+        ros.wait_for(lambda: diagnostics or proc.poll() is not None, timeout=30, event=got,
+                     what="the sim's first diagnostics (1 s simulated)")
+        assert proc.poll() is None, "".join(stderr)
         proc.send_signal(sig)
-        stdout, stderr = proc.communicate(timeout=30)
+        proc.wait(timeout=30)
     finally:
-        context.try_shutdown()
         if proc.poll() is None:
             proc.kill()
+            proc.wait(timeout=10)
+        for reader in readers:
+            reader.join(timeout=10)
+    stdout, stderr = "".join(stdout), "".join(stderr)
     assert proc.returncode == 0, stderr
-    assert "simulated" in stdout
-    summary, metadata = read_summary(out)
-    assert summary is not None and "rosbag2" in metadata
+    assert check_complete_recording(out, stdout) >= 1000
 
 
 def test_bad_parameter_fails_fast_with_a_clear_message(tmp_path):

@@ -1,15 +1,16 @@
 """Re-simulation reproduces a live, setpoint-driven real-time run from its MCAP file to the bit."""
+from conftest import call_service as call
 from rclpy.parameter import Parameter
 
-from conftest import call_service as call
 from ftrm_ros.resim import read_run, resimulate
 
 
 def test_live_run_with_setpoints_parameter_changes_and_reset_is_bit_exact(ros, tmp_path):
+    from builtin_interfaces.msg import Duration
     from rcl_interfaces.srv import SetParameters
     from std_srvs.srv import Trigger
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-    from builtin_interfaces.msg import Duration
+
     from ftrm_ros.node import SimNode
     path = tmp_path / "live.mcap"
     sim = ros.add(SimNode(context=ros.context, parameter_overrides=[
@@ -21,40 +22,65 @@ def test_live_run_with_setpoints_parameter_changes_and_reset_is_bit_exact(ros, t
     # Matched from both sides, so that the first message is not lost to discovery.
     ros.wait_for(lambda: pub.get_subscription_count() and traj.get_subscription_count()
                  and sim.count_publishers("/stage/setpoint") and sim.count_publishers("/stage/trajectory"),
-                 what="matched")
+                 timeout=30, what="matched")
+    timeout = 30
+
+    def applied(position):
+        """The setpoint ``position`` is the engine's reference (the newest input took effect)."""
+        return lambda: (sim.engine.reference is not None and sim.engine.reference.times.size == 1
+                        and sim.engine.reference.positions[0] == position)
+
     for k in range(1, 6):  # a stream of setpoints arriving at wall-clock times
-        step = sim.engine.step_index
         pub.publish(JointTrajectoryPoint(positions=[0.01 * k]))
-        ros.wait_for(lambda: sim.engine.step_index > step + 50, what="50 steps")
+        ros.wait_for(applied(0.01 * k), timeout=timeout, what=f"setpoint {0.01 * k} applied")
+        step = sim.engine.step_index
+        ros.wait_for(lambda step=step: sim.engine.step_index > step + 50, timeout=timeout, what="50 steps")
     params = probe.create_client(SetParameters, "/ftrm_sim/set_parameters")
     result = call(params, SetParameters.Request(parameters=[
         Parameter("disturbance.frequency", value=40.0).to_parameter_msg(),
-        Parameter("beam.length", value=0.5).to_parameter_msg()]))
+        Parameter("beam.length", value=0.5).to_parameter_msg()]), timeout)
     assert all(r.successful for r in result.results)
+    ros.wait_for(lambda: sim.engine.config["disturbance.frequency"] == 40.0, timeout=timeout, what="40 rad/s applied")
     traj.publish(JointTrajectory(joint_names=["stage"], points=[
         JointTrajectoryPoint(positions=[0.05], velocities=[0.0], time_from_start=Duration(sec=0)),
         JointTrajectoryPoint(positions=[0.2], velocities=[0.0], time_from_start=Duration(nanosec=300_000_000))]))
+    ros.wait_for(lambda: sim.engine.reference.times.size > 1, timeout=timeout, what="trajectory applied")
     step = sim.engine.step_index
-    ros.wait_for(lambda: sim.engine.step_index > step + 200, what="200 steps")
-    assert call(probe.create_client(Trigger, "/reset"), Trigger.Request()).success
-    ros.wait_for(lambda: sim.engine.modal.beam.length == 0.5, what="reset")
+    ros.wait_for(lambda: sim.engine.step_index > step + 200, timeout=timeout, what="200 steps along it")
+    assert sim.accepted_inputs == 6
+    assert call(probe.create_client(Trigger, "/reset"), Trigger.Request(), timeout).success
+    ros.wait_for(lambda: sim.engine.modal.beam.length == 0.5, timeout=timeout, what="reset")
     pub.publish(JointTrajectoryPoint(positions=[-0.02], velocities=[0.1]))
-    for k in range(20):  # a burst: several arrive between two step boundaries
-        pub.publish(JointTrajectoryPoint(positions=[-0.02 + 1e-4 * k]))
+    burst = [-0.02 + 1e-4 * k for k in range(20)]
+    for position in burst:  # a burst: several arrive between two step boundaries
+        pub.publish(JointTrajectoryPoint(positions=[position]))
+    # The executor has handled the whole burst when its newest setpoint took effect: every input
+    # before it was taken or (input queue of depth 5) overwritten in the subscription's queue.
+    ros.wait_for(applied(burst[-1]), timeout=timeout, what="the burst's last setpoint applied")
+    assert 6 + 1 <= sim.accepted_inputs <= 6 + 21  # the newest at least; up to all 21
+    accepted = sim.accepted_inputs
     step = sim.engine.step_index
-    ros.wait_for(lambda: sim.engine.step_index > step + 200, what="200 more steps")
+    ros.wait_for(lambda: sim.engine.step_index > step + 200, timeout=timeout, what="200 steps after the burst")
     sim.close()
+    assert sim.accepted_inputs == accepted  # nothing arrived after the burst
 
     run = read_run(path)
-    assert sum(map(len, run.inputs.values())) == sim.accepted_inputs >= 7 and len(run.changes) == 1 and len(run.resets) == 1, (sorted(run.inputs), run.resets, sorted(run.changes))
+    # Every accepted input is in the file, at the boundary it took effect at; the newest of each
+    # boundary is the one that took effect (the burst's last one at the last input boundary).
+    assert sum(map(len, run.inputs.values())) == accepted, (sorted(run.inputs), accepted)
+    last_boundary = run.inputs[max(run.inputs)]
+    assert list(last_boundary[-1][1].positions) == [burst[-1]]
+    assert len(run.changes) == 1 and len(run.resets) == 1, (run.resets, sorted(run.changes))
+    assert list(run.changes.values()) == [{"disturbance.frequency": 40.0, "beam.length": 0.5}]
     result = resimulate(path)
-    assert result.compared >= 100 and not result.truncated  # ~650 steps at 200 Hz
+    assert result.compared >= 100 and not result.truncated  # >= 650 steps: >= 130 tip deflections at 200 Hz
     assert result.identical, f"max difference {result.max_difference}"
 
 
 def test_resim_detects_a_different_model(tmp_path):
     """The check can fail: a tampered parameter set gives a different run."""
     import subprocess
+
     from test_node_process import run_env, sim_executable
     path = tmp_path / "run.mcap"
     subprocess.run([str(sim_executable()), "--ros-args", "-p", "sim.duration:=0.5", "-p", "sim.realtime_factor:=0.0",
@@ -77,7 +103,9 @@ def test_resim_detects_a_different_model(tmp_path):
 
 def test_truncated_and_foreign_files(tmp_path, capsys):
     import subprocess
+
     from test_node_process import run_env, sim_executable
+
     from ftrm_ros.resim import resimulate_and_report
     path = tmp_path / "run.mcap"
     subprocess.run([str(sim_executable()), "--ros-args", "-p", "sim.duration:=3.0", "-p", "sim.realtime_factor:=0.0",
