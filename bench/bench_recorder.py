@@ -13,17 +13,32 @@ messages/s, payload MB/s (CDR bytes) and file MB/s (zstd-compressed MCAP):
   (what ``close()`` and a more than half full queue do); clock stops when the file is complete;
 - paced: the mix at 1 kHz in real time for ``--paced-seconds``, without and with the recorder: how
   late each tick starts (the cost the recorder's thread imposes on a real-time loop through the
-  GIL), ``write()`` latency, drops, and the CPU the process used per wall second.
+  GIL), ``write()`` latency, drops, and the CPU the process used per wall second;
+- slow disk: every file write of the writer thread takes ``SLOW_DISK_WRITE_S`` (50 ms); the worst
+  ``write()`` latency over 2000 calls (target: below ``WRITE_LATENCY_TARGET_S``, 25 ms: a
+  ``write()`` that waited for the disk would take at least 50 ms);
+- SIGKILL: a child records at 1 kHz with the wall clock as log time and ``flush_period_s`` = 1 s and
+  is killed just before its third periodic flush (the worst case); the wall time between the last
+  readable message and the kill (target: below the flush period + ``SIGKILL_LOSS_MARGIN_S``) and the
+  number of messages that survived (target: more than ``SIGKILL_MIN_MESSAGES``).
 
-Run: ``AMENT_PREFIX_PATH=.venv .venv/bin/python bench/bench_recorder.py``.
+The tests check these behaviours functionally (test/test_recording.py: write() returns while the
+disk is stalled; every message counted as written survives SIGKILL); the speed targets are here.
+``--check`` exits with status 1 when a target is missed; ``--targets-only`` skips the throughput
+and paced parts.
+
+Run: ``AMENT_PREFIX_PATH=.venv .venv/bin/python bench/bench_recorder.py [--check] [--targets-only]``.
 """
 from __future__ import annotations
 
 import argparse
 import math
+import signal
 import statistics
+import subprocess
 import sys
 import tempfile
+import textwrap
 import time
 from pathlib import Path
 
@@ -35,9 +50,17 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Float64MultiArray
 from visualization_msgs.msg import Marker
 
+from ftrm_ros import recording
 from ftrm_ros.recording import McapRecorder
+from ftrm_ros.testing import LineReader
 
 TICK_NS = 1_000_000
+SLOW_DISK_WRITE_S = 0.05
+WRITE_LATENCY_TARGET_S = 0.025
+SIGKILL_FLUSH_PERIOD_S = 1.0
+SIGKILL_AT_S = 2.9  # just before the child's third periodic flush: the worst case
+SIGKILL_LOSS_MARGIN_S = 0.75
+SIGKILL_MIN_MESSAGES = 1000
 MARKER_EVERY_TICKS = 33  # ~30 Hz
 TOPICS = {
     "/ftrm/tip_deflection": Vector3Stamped,
@@ -174,6 +197,90 @@ def paced(folder: Path, seconds: float, record: bool) -> dict:
     return result
 
 
+def slow_disk(folder: Path) -> dict:
+    """Worst ``write()`` latency while every file write of the writer thread takes 50 ms."""
+    original = recording._FileSink.write
+
+    def slow_write(self, data):
+        time.sleep(SLOW_DISK_WRITE_S)
+        return original(self, data)
+
+    recorder = McapRecorder(folder / "slow.mcap", flush_period_s=0.05, max_queue=200)
+    recording._FileSink.write = slow_write
+    try:
+        recorder.add_topic("/s", Float64MultiArray, QoSProfile(depth=10))
+        latencies = []
+        for index in range(2000):
+            started = time.perf_counter()
+            recorder.write("/s", Float64MultiArray(data=[float(index)]), index)
+            latencies.append(time.perf_counter() - started)
+            if index % 100 == 0:
+                time.sleep(0.01)
+        recorder.close()
+    finally:
+        recording._FileSink.write = original
+    assert recorder.error is None, recorder.error
+    assert recorder.messages_written + recorder.messages_dropped == 2000, recorder
+    return {"write_max_s": max(latencies), "write_p99_s": percentile(latencies, 0.99),
+            "written": recorder.messages_written, "dropped": recorder.messages_dropped}
+
+
+SIGKILL_CHILD = """
+    import sys, time
+    from rclpy.qos import QoSProfile
+    from geometry_msgs.msg import Vector3Stamped
+    from builtin_interfaces.msg import Time
+    from ftrm_ros.recording import McapRecorder
+
+    recorder = McapRecorder(sys.argv[1], flush_period_s=float(sys.argv[2]))
+    recorder.add_topic("/ftrm/tip_deflection", Vector3Stamped, QoSProfile(depth=10))
+    period_ns = 1_000_000
+    next_tick = time.monotonic_ns()
+    first = True
+    while True:
+        now = time.time_ns()  # wall clock as the 'sim time', so the parent can compare
+        msg = Vector3Stamped()
+        msg.header.stamp = Time(sec=now // 10**9, nanosec=now % 10**9)
+        recorder.write("/ftrm/tip_deflection", msg, now)
+        if first:
+            print("recording", flush=True)
+            first = False
+        next_tick += period_ns
+        delay = (next_tick - time.monotonic_ns()) / 1e9
+        if delay > 0:
+            time.sleep(delay)
+"""
+
+
+def sigkill_loss(folder: Path) -> dict:
+    """Kill a recording child just before its third flush; wall time lost, messages kept."""
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+    path = folder / "killed.mcap"
+    child = subprocess.Popen([sys.executable, "-c", textwrap.dedent(SIGKILL_CHILD), str(path),
+                              str(SIGKILL_FLUSH_PERIOD_S)], stdout=subprocess.PIPE, text=True)
+    try:
+        LineReader(child.stdout, "the recording child").wait_for(lambda line: line == "recording", timeout=60)
+        time.sleep(SIGKILL_AT_S)  # the scenario: record this long, then crash
+        killed_at = time.time_ns()
+        child.send_signal(signal.SIGKILL)
+        child.wait(timeout=30)
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+    log_times = []
+    with open(path, "rb") as stream:  # streamed: the file has no summary or footer
+        try:
+            for record in StreamReader(stream).records:
+                if isinstance(record, Message):
+                    log_times.append(record.log_time)
+        except Exception:  # noqa: BLE001 - the tail of a file that was never closed
+            pass
+    lost_s = (killed_at - log_times[-1]) / 1e9 if log_times else float("inf")
+    return {"messages": len(log_times), "lost_s": lost_s}
+
+
 def percentile(values: list, fraction: float) -> float:
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, int(len(ordered) * fraction))]
@@ -184,7 +291,35 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per rep")
     parser.add_argument("--reps", type=int, default=5)
     parser.add_argument("--paced-seconds", type=float, default=2.0)
+    parser.add_argument("--check", action="store_true",
+                        help="exit with status 1 when a target (slow-disk write() latency, SIGKILL loss) is missed")
+    parser.add_argument("--targets-only", action="store_true",
+                        help="only the slow-disk and SIGKILL measurements (skip throughput and paced)")
     args = parser.parse_args(argv)
+    if not args.targets_only:
+        throughput(args)
+    with tempfile.TemporaryDirectory(prefix="bench_recorder_") as tmp:
+        slow = slow_disk(Path(tmp))
+        killed = sigkill_loss(Path(tmp))
+    checks = [
+        (f"write() with a {SLOW_DISK_WRITE_S * 1e3:.0f} ms/write disk: worst {slow['write_max_s'] * 1e3:.2f} ms "
+         f"(p99 {slow['write_p99_s'] * 1e3:.3f} ms; {slow['written']} written, {slow['dropped']} dropped), "
+         f"target < {WRITE_LATENCY_TARGET_S * 1e3:.0f} ms", slow["write_max_s"] < WRITE_LATENCY_TARGET_S),
+        (f"SIGKILL at {SIGKILL_AT_S:g} s with a {SIGKILL_FLUSH_PERIOD_S:g} s flush period: lost the last "
+         f"{killed['lost_s']:.3f} s, target < {SIGKILL_FLUSH_PERIOD_S + SIGKILL_LOSS_MARGIN_S:g} s",
+         killed["lost_s"] < SIGKILL_FLUSH_PERIOD_S + SIGKILL_LOSS_MARGIN_S),
+        (f"SIGKILL: {killed['messages']} messages readable, target > {SIGKILL_MIN_MESSAGES}",
+         killed["messages"] > SIGKILL_MIN_MESSAGES),
+    ]
+    print("Targets:")
+    for text, ok in checks:
+        print(f"  [{'ok' if ok else 'MISSED'}] {text}")
+    if args.check and not all(ok for _text, ok in checks):
+        return 1
+    return 0
+
+
+def throughput(args) -> None:
 
     mix = build_mix(args.seconds)
     payload_bytes = sum(len(serialize_message(msg)) for _topic, msg, _t in mix)
@@ -225,7 +360,6 @@ def main(argv: list[str] | None = None) -> int:
           f"p99 {live['write_p99_us']:.1f} us, max {live['write_max_us']:.0f} us; "
           f"dropped {live['dropped']}; file {live['file_bytes'] / 1e3 / args.paced_seconds:.0f} "
           f"kB/s" + (f"; ERROR {live['error']}" if live["error"] else ""))
-    return 0
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 """The node's engine: stage servo, references and live changes (ROS-free)."""
-import numpy as np
+import math
+
 import pytest
 
 from ftrm_ros.engine import SETPOINT_HORIZON_S, Engine, make_setpoint, make_trajectory
@@ -42,17 +43,31 @@ def test_trajectory_starting_later_is_joined_from_where_the_stage_is():
     assert eng.stage_position0 == pytest.approx(0.10, abs=1e-4)
 
 
-def test_live_frequency_change_keeps_stage_position_and_velocity_continuous():
-    eng = Engine({"motion.profile": "hold"})
-    run(eng, 10.0)
+def test_live_frequency_change_keeps_the_disturbance_phase_continuous():
+    # Disturbance s_d(t) = γ sin(θ(t)), θ continuous across a live change of ε at t_c:
+    # θ(t) = ε_old t + φ before, θ(t) = ε_old t_c + φ + ε_new (t − t_c) after. Expected values
+    # come from this formula and the step count alone, never from the engine's outputs.
+    g, eps_old, eps_new, phi, dt = 0.001, 15.0, 15.1, 0.3, 0.001
+    eng = Engine({"motion.profile": "hold", "disturbance.amplitude": g, "disturbance.frequency": eps_old,
+                  "disturbance.phase": phi, "sim.dt": dt})
+    change_steps = 10_000
+    for _ in range(change_steps):
+        eng.step()
+    t_c = change_steps * dt
+    theta_c = eps_old * t_c + phi
     before = eng.stage()
-    eng.apply({"disturbance.frequency": 15.1})
+    assert before[0] - eng.stage_position0 == pytest.approx(g * math.sin(theta_c), abs=1e-12)
+    assert before[1] - eng.stage_velocity0 == pytest.approx(g * eps_old * math.cos(theta_c), abs=1e-12)
+    eng.apply({"disturbance.frequency": eps_new})
     after = eng.stage()
+    # Position continuous; velocity γ ε cos θ takes the new ε at the same phase.
     assert after[0] == pytest.approx(before[0], abs=1e-12)
-    # The velocity of the disturbance scales with ε (γε cos θ) but θ itself is continuous.
-    g, eps_old, eps_new = 0.001, 15.0, 15.1
-    theta_before = np.arcsin((before[0] - eng.stage_position0) / g)
-    theta_after = np.arcsin((after[0] - eng.stage_position0) / g)
-    assert theta_after == pytest.approx(theta_before, abs=1e-9)
-    assert (after[1] - eng.stage_velocity0) / eps_new == pytest.approx((before[1] - eng.stage_velocity0) / eps_old,
-                                                                       rel=1e-9)
+    assert after[0] - eng.stage_position0 == pytest.approx(g * math.sin(theta_c), abs=1e-12)
+    assert after[1] - eng.stage_velocity0 == pytest.approx(g * eps_new * math.cos(theta_c), abs=1e-12)
+    # ... and the phase then advances at ε_new from θ(t_c) (not from ε_new t_c + φ, a 1 rad jump).
+    for k in range(1, 501):
+        eng.step()
+        theta = theta_c + eps_new * k * dt
+        position, velocity, _ = eng.stage()
+        assert position - eng.stage_position0 == pytest.approx(g * math.sin(theta), abs=1e-12), k
+        assert velocity - eng.stage_velocity0 == pytest.approx(g * eps_new * math.cos(theta), abs=1e-12), k

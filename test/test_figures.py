@@ -11,7 +11,6 @@ import csv
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +26,6 @@ BETA_L = np.array([brentq(lambda u: np.cos(u) + 1 / np.cosh(u), g - 0.4, g + 0.4
                    for g in (1.875, 4.694, 7.855, 10.996, 14.137)])
 OMEGA = (BETA_L / LENGTH) ** 2 * np.sqrt(E * SECOND_MOMENT / (RHO * AREA))
 WINDOW = 10.0  # s, figures.TIME_WINDOW, restated: the paper gives none
-FIGURE_BUDGET = 60.0  # s, issue 5: all figures together on this machine
 
 
 def participations():
@@ -62,11 +60,9 @@ def figures_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("figures")
     script = ("import sys; from ftrm_ros.figures import main; rc = main(['--out', sys.argv[1], '--quiet']); "
               "assert 'rclpy' not in sys.modules, 'figures imported rclpy'; sys.exit(rc)")
-    start = time.perf_counter()
     done = subprocess.run([sys.executable, "-c", script, str(out)], capture_output=True, text=True, timeout=300)
-    elapsed = time.perf_counter() - start
     assert done.returncode == 0, done.stderr
-    return out, elapsed
+    return out
 
 
 def read(path: Path) -> list[dict]:
@@ -86,7 +82,7 @@ EXPECTED = ["fig3_tip_response.png", "fig3_tip_response.csv", "fig3_summary.csv"
 
 
 def test_files_exist_pngs_are_small_and_csvs_parse(figures_dir):
-    out, elapsed = figures_dir
+    out = figures_dir
     for name in EXPECTED:
         path = out / name
         assert path.is_file() and path.stat().st_size > 0, name
@@ -102,12 +98,12 @@ def test_files_exist_pngs_are_small_and_csvs_parse(figures_dir):
                         float(value)  # every other cell is a number
     summary = json.loads((out / "summary.json").read_text())
     assert summary["time_window"] == WINDOW
-    assert summary["run_time_seconds"] < FIGURE_BUDGET
-    assert elapsed < FIGURE_BUDGET + 15.0  # interpreter start and imports on top
+    assert summary["forcings"] == ["corrected", "paper"]  # both by default
+    # (The run-time budget of issue 5, 60 s for all figures, is bench/bench_tools.py --check.)
 
 
 def test_fig4_window_peak_and_stationary_amplitude_peak_at_the_natural_frequencies(figures_dir):
-    rows = read(figures_dir[0] / "fig4_amplitude_epsilon.csv")
+    rows = read(figures_dir / "fig4_amplitude_epsilon.csv")
     for forcing in ("corrected", "paper"):
         part = [r for r in rows if r["forcing"] == forcing]
         eps, peak, stationary = (floats(part, k) for k in ("epsilon", "window_peak", "stationary_amplitude"))
@@ -137,7 +133,7 @@ def test_fig4_window_peak_and_stationary_amplitude_peak_at_the_natural_frequenci
 
 
 def test_fig4_disturbance_amplitude_is_exactly_linear_in_gamma(figures_dir):
-    rows = read(figures_dir[0] / "fig4_amplitude_gamma.csv")
+    rows = read(figures_dir / "fig4_amplitude_gamma.csv")
     for forcing in ("corrected", "paper"):
         for eps in (5.0, 10.0, 15.0):
             part = [r for r in rows if r["forcing"] == forcing and float(r["epsilon"]) == eps]
@@ -153,7 +149,7 @@ def test_fig4_disturbance_amplitude_is_exactly_linear_in_gamma(figures_dir):
 
 
 def test_paper_forcing_static_part_is_7_4_percent_larger(figures_dir):
-    rows = read(figures_dir[0] / "fig7_drive_effect.csv")
+    rows = read(figures_dir / "fig7_drive_effect.csv")
     exact_per_acceleration = -RHO * AREA * LENGTH**4 / (8 * E * SECOND_MOMENT)
     static = {}
     for forcing in ("corrected", "paper"):
@@ -169,7 +165,7 @@ def test_paper_forcing_static_part_is_7_4_percent_larger(figures_dir):
 
 
 def test_fig7_disturbance_part_is_the_same_for_every_acceleration_and_velocity(figures_dir):
-    out = figures_dir[0]
+    out = figures_dir
     rows = read(out / "fig7_drive_effect.csv")
     for drive in ("acceleration", "velocity"):
         for forcing in ("corrected", "paper"):
@@ -200,7 +196,7 @@ def test_fig7_disturbance_part_is_the_same_for_every_acceleration_and_velocity(f
 
 def test_velocity_drive_without_disturbance_is_the_free_first_mode(figures_dir):
     """v = 0.01 m/s, no disturbance: s̈ = 0, only mode 1 starts (first-mode initial shape)."""
-    rows = read(figures_dir[0] / "fig3_tip_response.csv")
+    rows = read(figures_dir / "fig3_tip_response.csv")
     t = floats(rows, "t")
     expected = -1e-3 * np.cos(OMEGA[0] * t) + 1e-3 / OMEGA[0] * np.sin(OMEGA[0] * t)
     for forcing in ("corrected", "paper"):
@@ -210,7 +206,7 @@ def test_velocity_drive_without_disturbance_is_the_free_first_mode(figures_dir):
 def test_fig6_near_resonance_beat_and_large_deflection(figures_dir):
     """ε = 15 rad/s is 2.5 % below ω_1: mode 1's disturbance part beats with envelope up to
     p_1 γ ε² (ω_1 + ε)/(ω_1 (ω_1² − ε²)) = p_1 γ ε²/(ω_1 (ω_1 − ε)), reached at t = π/(ω_1 − ε)."""
-    out = figures_dir[0]
+    out = figures_dir
     rows = read(out / "fig6_summary.csv")
     t_max = np.pi / (OMEGA[0] - 15.0)
     assert t_max == pytest.approx(8.29, abs=0.01) and t_max < WINDOW
@@ -229,7 +225,7 @@ def test_fig6_near_resonance_beat_and_large_deflection(figures_dir):
 
 
 def test_fig5_bands_and_paper_eq30_against_closed_forms(figures_dir):
-    rows = read(figures_dir[0] / "fig5_sigma_gamma.csv")
+    rows = read(figures_dir / "fig5_sigma_gamma.csv")
     allowable = 0.01
     for row in rows:
         n, forcing, gamma = int(row["mode"]) - 1, row["forcing"], float(row["gamma"])

@@ -1,16 +1,27 @@
 """Stage motion s(t) = s0(t) + disturbance (ftrm_ros.model.motion), checked against numbers
 computed here independently: closed forms, textbook move-time formulas per regime, numerical
 integration and finite differences."""
+import dataclasses
 import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ftrm_ros.model.errors import ParameterError
 from ftrm_ros.model.motion import (
-    ConstantAcceleration, ConstantVelocity, Disturbance, FourierDisturbance,
-    HarmonicDisturbance, Hold, MotionProfile, SCurveMove, StageMotion, TrapezoidalMove)
+    ConstantAcceleration,
+    ConstantVelocity,
+    Disturbance,
+    FourierDisturbance,
+    HarmonicDisturbance,
+    Hold,
+    MotionProfile,
+    SCurveMove,
+    StageMotion,
+    TrapezoidalMove,
+)
 
 REL = 1e-12
 
@@ -179,8 +190,9 @@ def test_shapes_and_interface(m):
 
 def test_profiles_are_frozen_and_hashable():
     m = SCurveMove(0, 1, 1, 1, 1)
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError, match="cannot assign to field 'v_max'"):
         m.v_max = 2.0
+    assert m.v_max == 1.0
     assert m == SCurveMove(0.0, 1.0, 1.0, 1.0, 1.0)
     assert hash(m) == hash(SCurveMove(0.0, 1.0, 1.0, 1.0, 1.0))
     bp = m.breakpoints()

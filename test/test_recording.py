@@ -15,12 +15,16 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from datetime import datetime
 from pathlib import Path
 
 import pytest
 import yaml
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
 from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
 from mcap.records import Chunk, DataEnd, Footer, Header
@@ -34,6 +38,9 @@ from rclpy.qos import (
     QoSProfile,
     QoSReliabilityPolicy,
 )
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA, Float64MultiArray, MultiArrayDimension, String
+from visualization_msgs.msg import Marker
 
 from ftrm_ros import recording
 from ftrm_ros.recording import (
@@ -46,17 +53,12 @@ from ftrm_ros.recording import (
     resolve_output_path,
     type_description_hash,
 )
-
-from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
-from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA, Float64MultiArray, MultiArrayDimension, String
-from visualization_msgs.msg import Marker
+from ftrm_ros.testing import LineReader
 
 SHARE = Path(os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)[0]) / "share"
 QOS = QoSProfile(depth=10)
 SLOW_TEST_TIMEOUT_S = 60
+STALL_GUARD_S = 30.0  # a stalled disk comes back after this long even if the test never lets it
 
 
 # ---------------------------------------------------------------------------------------------
@@ -294,7 +296,7 @@ def test_messages_round_trip_through_an_independent_decoder(recorded):
         [(topic, log_time) for topic, log_time, _ in recorded["written"]]
     wall_before, wall_after = recorded["wall"]
     sequences: dict[str, list[int]] = {}
-    for (topic, log_time, publish_time, sequence, decoded), (_, _, original) in zip(
+    for (topic, _log_time, publish_time, sequence, decoded), (_, _, original) in zip(
             got, recorded["written"]):
         assert_same_message(original, decoded, topic)
         assert wall_before <= publish_time <= wall_after
@@ -431,7 +433,7 @@ def test_periodic_flush_makes_data_readable_while_recording(tmp_path):
         recorder.add_topic("/s", String, QOS)
         for index in range(50):
             recorder.write("/s", String(data=str(index)), index)
-        deadline = time.monotonic() + 5.0
+        deadline = time.monotonic() + SLOW_TEST_TIMEOUT_S
         while recorder.messages_written < 50 and time.monotonic() < deadline:
             time.sleep(0.02)
         messages, ending = stream_messages(recorder.path)
@@ -456,27 +458,51 @@ def test_full_queue_drops_instead_of_blocking(tmp_path):
     assert total - len(sequences) == recorder.messages_dropped  # gaps show the drops
 
 
-def test_write_does_not_wait_for_a_slow_disk(tmp_path, monkeypatch):
+def test_write_does_not_wait_for_a_stalled_disk(tmp_path, monkeypatch):
+    """While the writer thread is stuck in a file write, write() keeps returning: it queues up to
+    max_queue messages and drops the rest, and everything queued reaches the file once the disk
+    is back. (The write() latency target with a slow disk is bench/bench_recorder.py --check.)"""
     original = recording._FileSink.write
+    disk_back = threading.Event()
+    stalled = threading.Event()
+    calls = {"entered": 0, "returned": 0}
 
-    def slow_write(self, data):
-        time.sleep(0.05)
-        return original(self, data)
+    def stalled_write(self, data):
+        calls["entered"] += 1
+        stalled.set()
+        if not disk_back.wait(STALL_GUARD_S):  # a write() that waits for the disk waits this long
+            disk_back.set()  # ... then the disk is back for good
+        try:
+            return original(self, data)
+        finally:
+            calls["returned"] += 1
 
-    recorder = McapRecorder(tmp_path / "slow.mcap", flush_period_s=0.05, max_queue=200)
-    monkeypatch.setattr(recording._FileSink, "write", slow_write)
-    recorder.add_topic("/s", String, QOS)
-    worst = 0.0
-    for index in range(2000):
-        started = time.perf_counter()
-        recorder.write("/s", String(data="y"), index)
-        worst = max(worst, time.perf_counter() - started)
-        if index % 100 == 0:
-            time.sleep(0.01)
-    recorder.close()
-    assert worst < 0.025, f"write() took {worst * 1e3:.1f} ms"  # a blocking one takes >= 50 ms
-    assert recorder.messages_written + recorder.messages_dropped == 2000
+    max_queue, total = 200, 2000
+    recorder = McapRecorder(tmp_path / "stalled.mcap", flush_period_s=0.05, max_queue=max_queue)
+    try:
+        monkeypatch.setattr(recording._FileSink, "write", stalled_write)
+        recorder.add_topic("/s", String, QOS)
+        assert recorder.write("/s", String(data="first"), 0)
+        # The periodic flush writes the first chunk and gets stuck in the file write.
+        assert stalled.wait(SLOW_TEST_TIMEOUT_S), "the writer thread never wrote to the file"
+        queued_at_stall = recorder.messages_queued
+        accepted = [recorder.write("/s", String(data=str(index)), 1 + index) for index in range(total)]
+        # All these write() calls returned while the disk write was still stuck.
+        assert not disk_back.is_set() and calls["returned"] == 0 and calls["entered"] == 1, calls
+        free = max_queue - queued_at_stall
+        assert accepted == [True] * free + [False] * (total - free)
+        assert recorder.messages_queued == max_queue
+        assert recorder.messages_dropped == total - free
+    finally:
+        disk_back.set()
+        recorder.close()
     assert recorder.error is None
+    assert recorder.messages_written == 1 + free
+    assert recorder.messages_written + recorder.messages_dropped == 1 + total
+    with open(recorder.path, "rb") as stream:
+        data = [decoded.data for *_, decoded in make_reader(
+            stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages(log_time_order=False)]
+    assert data == ["first"] + [str(index) for index in range(free)]
 
 
 def test_io_error_is_stored_reported_and_raised_by_the_context_manager(tmp_path, monkeypatch):
@@ -496,7 +522,7 @@ def test_io_error_is_stored_reported_and_raised_by_the_context_manager(tmp_path,
             for index in range(20):
                 recorder.write("/s", String(data=str(index)), index)
                 time.sleep(0.01)
-            deadline = time.monotonic() + 5.0
+            deadline = time.monotonic() + SLOW_TEST_TIMEOUT_S
             while recorder.error is None and time.monotonic() < deadline:
                 recorder.write("/s", String(data="more"), 100)
                 time.sleep(0.01)
@@ -605,52 +631,55 @@ SIGKILL_CHILD = """
 
     recorder = McapRecorder(sys.argv[1], flush_period_s=float(sys.argv[2]))
     recorder.add_topic("/ftrm/tip_deflection", Vector3Stamped, QoSProfile(depth=10))
-    period_ns = 1_000_000
-    next_tick = time.monotonic_ns()
-    first = True
-    while True:
-        now = time.time_ns()  # wall clock as the 'sim time', so the parent can compare
+    reported = 0
+    index = 0
+    while True:  # until SIGKILL
+        log_time = (index + 1) * 1_000_000
         msg = Vector3Stamped()
-        msg.header.stamp = Time(sec=now // 10**9, nanosec=now % 10**9)
-        msg.vector.x = float(now % 1000)
-        recorder.write("/ftrm/tip_deflection", msg, now)
-        if first:
-            print("recording", flush=True)
-            first = False
-        next_tick += period_ns
-        delay = (next_tick - time.monotonic_ns()) / 1e9
-        if delay > 0:
-            time.sleep(delay)
+        msg.header.stamp = Time(sec=log_time // 10**9, nanosec=log_time % 10**9)
+        msg.vector.x = float(index)
+        recorder.write("/ftrm/tip_deflection", msg, log_time)
+        index += 1
+        written = recorder.messages_written  # counted once its chunk is in the kernel
+        if written != reported:
+            print("written", written, flush=True)
+            reported = written
+        time.sleep(0.0005)
 """
 
 
-def test_sigkill_loses_at_most_the_last_flush_period(tmp_path):
+def test_sigkill_keeps_every_message_the_recorder_counted_as_written(tmp_path):
+    """SIGKILL while recording: the file, never closed, still holds every message that the
+    recorder had counted as written (its chunk was in the kernel) before the kill, as a readable
+    prefix of the stream. (How much wall time a kill loses, at most about one flush period, is
+    bench/bench_recorder.py --check.)"""
     path = tmp_path / "killed.mcap"
-    flush_period_s = 1.0
-    child = subprocess.Popen([sys.executable, "-c", textwrap.dedent(SIGKILL_CHILD), str(path),
-                              str(flush_period_s)], stdout=subprocess.PIPE, text=True)
+    child = subprocess.Popen([sys.executable, "-c", textwrap.dedent(SIGKILL_CHILD), str(path), "0.2"],
+                             stdout=subprocess.PIPE, text=True)
     try:
-        assert child.stdout.readline().strip() == "recording"
-        time.sleep(2.9)  # just before the child's third periodic flush: the worst case
-        killed_at = time.time_ns()
+        stdout = LineReader(child.stdout, "the recording child's stdout")
+        # Several periodic flushes have reached the file: kill it in the middle of recording.
+        stdout.wait_for(lambda line: line.startswith("written ") and int(line.split()[1]) >= 300,
+                        timeout=SLOW_TEST_TIMEOUT_S, what="300 messages written")
         child.send_signal(signal.SIGKILL)
-        child.wait(timeout=10)
+        child.wait(timeout=SLOW_TEST_TIMEOUT_S)
+        lines = stdout.wait_closed(timeout=SLOW_TEST_TIMEOUT_S)
     finally:
         if child.poll() is None:
             child.kill()
             child.wait()
     assert child.returncode == -signal.SIGKILL
+    reported = max(int(line.split()[1]) for line in lines if line.startswith("written "))
     messages, ending = stream_messages(path)
+    print(f"SIGKILL: {len(messages)} messages readable, {reported} reported written; "
+          f"the read ended with {ending!r}")
     assert ending != "complete"  # no summary: the process never closed the file
-    assert len(messages) > 1000
-    last_log_time = messages[-1][1]
-    lost_s = (killed_at - last_log_time) / 1e9
-    print(f"SIGKILL lost the last {lost_s:.3f} s; the read ended with {ending!r}")
-    assert lost_s < flush_period_s + 0.75, f"lost the last {lost_s:.2f} s"
+    assert len(messages) >= reported >= 300
     assert [sequence for *_, sequence, _ in messages] == list(range(1, len(messages) + 1))
-    for _topic, log_time, _publish_time, _sequence, decoded in messages:
+    for index, (_topic, log_time, _publish_time, _sequence, decoded) in enumerate(messages):
+        assert log_time == (index + 1) * 1_000_000
         assert decoded.header.stamp.sec * 10**9 + decoded.header.stamp.nanosec == log_time
-        assert decoded.vector.x == float(log_time % 1000)
+        assert decoded.vector.x == float(index)
 
 
 DISK_FULL_CHILD = """

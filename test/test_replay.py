@@ -2,7 +2,9 @@
 
 Replays run as subprocesses in the test's own ROS domain; a probe node in that domain subscribes
 with ``raw=True`` so that it sees the very CDR bytes, compared with the file read by ``mcap``
-directly (not through ftrm_ros.mcap_io).
+directly (not through ftrm_ros.mcap_io). Timing is checked on the replay's generated /clock
+(recorded simulation time), never on wall-clock arrival times: how closely the wall-clock
+schedule follows the log times is bench/bench_tools.py --check.
 """
 import importlib
 import json
@@ -10,18 +12,17 @@ import os
 import signal
 import subprocess
 import threading
-import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 from ament_index_python.packages import get_package_prefix
+from conftest import next_domain_id
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from conftest import next_domain_id
+from ftrm_ros.testing import LineReader
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                       history=HistoryPolicy.KEEP_LAST)
@@ -46,18 +47,6 @@ def replay(domain_id, *args, timeout=60):
                           capture_output=True, text=True, timeout=timeout)
 
 
-def assert_schedule(arrivals, expected_s, typical=0.02, worst=0.1):
-    """Arrival times follow the expected schedule [s] up to a constant latency: the typical
-    (median) deviation within ``typical``, every one within ``worst`` (a loaded machine may
-    deschedule the replay or the probe now and then)."""
-    arrivals = np.asarray(arrivals) - arrivals[0]
-    expected_s = np.asarray(expected_s) - expected_s[0]
-    deviation = arrivals - expected_s
-    deviation -= np.median(deviation)
-    assert np.median(np.abs(deviation)) <= typical, (deviation, expected_s)
-    assert np.abs(deviation).max() <= worst, (deviation, expected_s)
-
-
 def on_the_wire(data):
     """What a raw subscription receives for published ``data``: Fast DDS pads the serialized
     payload with zeros to a multiple of 4 bytes (the CDR bytes themselves are unchanged)."""
@@ -76,7 +65,7 @@ def file_messages(path):
 
 
 class RawProbe:
-    """Raw subscriptions on given topics; keeps (arrival monotonic time, bytes) per topic.
+    """Raw subscriptions on given topics; keeps the bytes received per topic, in arrival order.
 
     :meth:`replay` subscribes only once the probe's graph shows the replay's publishers, so both
     sides are matched before the replay (``--wait-for-subscribers``) sends its first message."""
@@ -97,12 +86,12 @@ class RawProbe:
 
     def _cb(self, topic):
         def on(data):
-            self.got[topic].append((time.monotonic(), bytes(data)))
+            self.got[topic].append(bytes(data))
             self.event.set()
         return on
 
     def data(self, topic):
-        return [d for _, d in self.got[topic]]
+        return list(self.got[topic])
 
     def replay(self, *args, published=None, timeout=60):
         """Run the replay executable with ``args``; ``published``: the topics it will publish
@@ -141,6 +130,7 @@ def write_synthetic(path):
     from rcl_interfaces.msg import ParameterEvent
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import JointTrajectoryPoint
+
     from ftrm_ros.recording import McapRecorder
     with McapRecorder(path) as rec:
         rec.add_topic("/tip/deflection", Vector3Stamped, RELIABLE)
@@ -166,51 +156,94 @@ def synthetic(tmp_path):
     return write_synthetic(tmp_path / "synthetic.mcap")
 
 
-def test_real_recording_bytes_order_and_rate(ros, sim_run):
-    """Every replayed topic: the same messages, bytes and order as the file, on the recorded time line."""
+def clock_values(probe):
+    """The /clock values the probe received [ns of recorded simulation time], in arrival order."""
+    from rclpy.serialization import deserialize_message
+    from rosgraph_msgs.msg import Clock
+    return [c.clock.sec * 1_000_000_000 + c.clock.nanosec
+            for c in (deserialize_message(d, Clock) for d in probe.data("/clock"))]
+
+
+def expected_clock(log_times, hz):
+    """The documented /clock of ``--clock HZ``: the first log time of the window, then each log time
+    at least 1/HZ of simulation time after the last clock value (``log_times`` in replay order)."""
+    period = int(round(1e9 / hz))
+    clock = []
+    for log_time in log_times:
+        if not clock or log_time >= clock[-1] + period:
+            clock.append(log_time)
+    return clock
+
+
+def test_real_recording_bytes_order_stamps_and_clock(ros, sim_run):
+    """Every replayed topic: the same messages, bytes and order as the file; the stamps keep the
+    recorded 10 ms pace, and the generated /clock steps through the recorded time line."""
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.serialization import deserialize_message
     messages = file_messages(sim_run)
     types = {t: ty for t, ty, _, _ in messages}
     with open(sim_run, "rb") as f:
         summary = make_reader(f).get_summary()
     for channel in summary.channels.values():
         types.setdefault(channel.topic, summary.schemas[channel.schema_id].name)
-    replayed = {t: ty for t, ty in types.items() if t not in ("/stage/setpoint", "/stage/trajectory", "/parameter_events")}
-    probe = RawProbe(ros, replayed)
-    proc = probe.replay(sim_run, "--delay", 0.2)
+    # Not replayed: the sim's inputs, parameter events and, with --clock, a recorded /clock.
+    replayed = {t: ty for t, ty in types.items()
+                if t not in ("/stage/setpoint", "/stage/trajectory", "/parameter_events", "/clock")}
+    probe = RawProbe(ros, {**replayed, "/clock": "rosgraph_msgs/msg/Clock"})
+    hz = 20.0
+    proc = probe.replay(sim_run, "--delay", 0.2, "--clock", hz)
     assert proc.returncode == 0, proc.stderr
     expected_total = sum(1 for t, *_ in messages if t in replayed)
-    assert f"published {expected_total} messages" in proc.stdout
-    ros.wait_for(lambda: sum(len(v) for v in probe.got.values()) >= expected_total, event=probe.event,
-                 what="all replayed messages")
+    # Replay order: log-time order, ties in file order (the recording's log times never decrease).
+    replay_log_times = sorted(lt for t, _, lt, _ in messages if t in replayed)
+    clock = expected_clock(replay_log_times, hz)
+    assert f"published {expected_total} messages ({len(clock)} /clock) at rate 1" in proc.stdout
+    ros.wait_for(lambda: sum(len(probe.got[t]) for t in replayed) >= expected_total
+                 and len(probe.got["/clock"]) >= len(clock), event=probe.event, timeout=30,
+                 what="all replayed messages and clock values")
     for topic in replayed:
         assert probe.data(topic) == [on_the_wire(d) for t, _, _, d in messages if t == topic], topic
     assert len(probe.data("/tip/deflection")) == 100 and len(probe.data("/beam/marker")) == 30
-    # Timing at rate 1: arrivals follow log_time (loose: the probe runs in Python on a busy machine).
-    logs = [lt for t, _, lt, _ in messages if t == "/tip/deflection"]
-    arrivals = [a for a, _ in probe.got["/tip/deflection"]]
-    assert_schedule(arrivals, np.array(logs) * 1e-9)
+    # The recorded pace: tip deflection stamped every 10 ms of simulation time, in order, each
+    # stamp its log time.
+    stamps = [(lambda h: h.stamp.sec * 1_000_000_000 + h.stamp.nanosec)(deserialize_message(d, Vector3Stamped).header)
+              for d in probe.data("/tip/deflection")]
+    assert stamps == [10_000_000 * k for k in range(1, 101)]
+    assert stamps == [lt for t, _, lt, _ in messages if t == "/tip/deflection"]
+    # On the replay's clock: one value per 1/HZ = 50 ms of recorded time, each a recorded log time.
+    assert clock_values(probe) == clock
+    assert clock[0] == 1 and clock[1:] == [50_000_000 * k + 10_000_000 for k in range(1, 20)], clock
 
 
-def test_inter_arrival_times_follow_log_time_at_rate_2(ros, synthetic):
-    rate = 2.0
+def test_rate_2_keeps_order_content_and_the_recorded_clock(ros, synthetic):
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import Float64MultiArray
     probe = RawProbe(ros, {"/tip/deflection": "geometry_msgs/msg/Vector3Stamped",
-                           "/stability/margins": "std_msgs/msg/Float64MultiArray"})
-    proc = probe.replay(synthetic, "--rate", rate, "--delay", 0.2)
+                           "/stability/margins": "std_msgs/msg/Float64MultiArray",
+                           "/clock": "rosgraph_msgs/msg/Clock"})
+    proc = probe.replay(synthetic, "--rate", 2, "--delay", 0.2, "--clock", 10)
     assert proc.returncode == 0, proc.stderr
-    ros.wait_for(lambda: len(probe.got["/tip/deflection"]) == len(SYNTH_TIP_MS), event=probe.event)
-    arrivals = [a for a, _ in probe.got["/tip/deflection"]]
-    # Gaps of 5 to 150 ms at rate 2: each message on its log_time / 2.
-    assert_schedule(arrivals, np.array(SYNTH_TIP_MS) * 1e-3 / rate, typical=0.015)
-    span = arrivals[-1] - arrivals[0]
-    assert 0.8 * SYNTH_TIP_MS[-1] * 1e-3 / rate < span < 1.2 * SYNTH_TIP_MS[-1] * 1e-3 / rate  # not rate 1
+    # Replayed (log times [ms]): margins 0+, tip 0+, 100, 150, 400, 410, 420, margins 500, tip 700,
+    # 1000. A 10 Hz clock: the first, then the first at least 100 ms after the last clock value.
+    clock = [1, 150_000_000, 400_000_000, 500_000_000, 700_000_000, 1_000_000_000]
+    assert f"published 10 messages ({len(clock)} /clock) at rate 2" in proc.stdout
+    ros.wait_for(lambda: len(probe.got["/tip/deflection"]) == len(SYNTH_TIP_MS) and len(probe.got["/clock"]) == len(clock)
+                 and len(probe.got["/stability/margins"]) == 2, event=probe.event, timeout=30,
+                 what="the replayed messages and clock values")
+    tips = [deserialize_message(d, Vector3Stamped) for d in probe.data("/tip/deflection")]
+    assert [t.header.stamp.sec * 1000 + t.header.stamp.nanosec // 1_000_000 for t in tips] == SYNTH_TIP_MS
+    assert [t.vector.y for t in tips] == [1e-3 * k for k in range(len(SYNTH_TIP_MS))]
+    assert clock_values(probe) == clock
     # The latched topic is replayed with its recorded transient-local QoS, both values in order.
-    ros.wait_for(lambda: len(probe.got["/stability/margins"]) == 2, event=probe.event)
+    assert [list(deserialize_message(d, Float64MultiArray).data) for d in probe.data("/stability/margins")] == \
+        [[-1.0, 2.0], [-0.5, 2.5]]
 
 
 def test_topic_filter_window_and_clock(ros, synthetic):
-    from rosgraph_msgs.msg import Clock
-    from rclpy.serialization import deserialize_message
     from geometry_msgs.msg import Vector3Stamped
+    from rclpy.serialization import deserialize_message
+    from rosgraph_msgs.msg import Clock
     topics = {"/tip/deflection": "geometry_msgs/msg/Vector3Stamped",
               "/stability/margins": "std_msgs/msg/Float64MultiArray",
               "/stage/setpoint": "trajectory_msgs/msg/JointTrajectoryPoint", "/clock": "rosgraph_msgs/msg/Clock"}
@@ -221,7 +254,7 @@ def test_topic_filter_window_and_clock(ros, synthetic):
     assert proc.returncode == 0, proc.stderr
     assert "published 5 messages (3 /clock)" in proc.stdout
     ros.wait_for(lambda: len(probe.got["/tip/deflection"]) == 4 and len(probe.got["/clock"]) == 3
-                 and len(probe.got["/stage/setpoint"]) == 1, event=probe.event, what="the window")
+                 and len(probe.got["/stage/setpoint"]) == 1, event=probe.event, timeout=30, what="the window")
     stamps = [deserialize_message(d, Vector3Stamped).header.stamp.nanosec // 1_000_000 for d in probe.data("/tip/deflection")]
     assert stamps == [150, 400, 410, 420]
     # One clock value at the first message, then whenever 0.1 s of simulation time has passed;
@@ -256,7 +289,8 @@ def test_truncated_recording_replays_the_readable_part(ros, sim_run, tmp_path):
     proc = probe.replay(cut, "--topics", "/tip/deflection", "--rate", 5, "--delay", 0.2)
     assert proc.returncode == 0, proc.stderr
     assert "truncated" in proc.stderr and "truncated" in proc.stdout and "Traceback" not in proc.stderr
-    ros.wait_for(lambda: len(probe.got["/tip/deflection"]) == len(tips), event=probe.event)
+    ros.wait_for(lambda: len(probe.got["/tip/deflection"]) == len(tips), event=probe.event, timeout=30,
+                 what="the readable tip messages")
     assert probe.data("/tip/deflection") == tips
 
 
@@ -308,7 +342,7 @@ def test_unknown_schema_channel_is_skipped_with_a_warning(ros, tmp_path):
     proc = probe.replay(path, "--delay", 0.2)
     assert proc.returncode == 0, proc.stderr
     assert "skipping /thing" in proc.stderr and "no_such_msgs" in proc.stderr
-    ros.wait_for(lambda: len(probe.got["/events"]) == 3, event=probe.event)
+    ros.wait_for(lambda: len(probe.got["/events"]) == 3, event=probe.event, timeout=30, what="the three /events")
     only_bad = tmp_path / "only_bad.mcap"
     with open(only_bad, "wb") as f:
         writer = Writer(f)
@@ -327,10 +361,10 @@ def test_sigint_ends_a_looping_replay_cleanly(ros, synthetic):
                             env=env_for(ros.domain_id), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         # Looping: more tip messages than one pass holds.
-        ros.wait_for(lambda: len(probe.got["/tip/deflection"]) > len(SYNTH_TIP_MS), event=probe.event, timeout=20,
+        ros.wait_for(lambda: len(probe.got["/tip/deflection"]) > len(SYNTH_TIP_MS), event=probe.event, timeout=30,
                      what="a second pass")
         proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=20)
+        stdout, stderr = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -339,15 +373,22 @@ def test_sigint_ends_a_looping_replay_cleanly(ros, synthetic):
 
 
 def test_sigterm_interrupts_the_start_delay_cleanly(synthetic):
+    """SIGTERM during a 60 s start delay: a clean exit (status 0) before anything was published.
+    (How soon after the signal it exits is bench/bench_tools.py --check.)"""
     proc = subprocess.Popen([str(executable("replay")), str(synthetic), "--delay", "60"], env=env_for(next_domain_id()),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        assert "replaying" in proc.stderr.readline()  # the publishers exist: now in the 60 s delay
-        start = time.monotonic()
+        stdout = LineReader(proc.stdout, "replay stdout")
+        stderr = LineReader(proc.stderr, "replay stderr")
+        # The publishers exist: the replay is now in its 60 s delay.
+        stderr.wait_for(lambda line: line.startswith("replay: replaying "), timeout=30, what="'replaying ...'")
         proc.send_signal(signal.SIGTERM)
-        stdout, stderr = proc.communicate(timeout=20)
+        proc.wait(timeout=30)  # well inside the delay: only the signal can end it this soon
+        out, err = "\n".join(stdout.wait_closed()), "\n".join(stderr.wait_closed())
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0, stderr
-    assert time.monotonic() - start < 5 and "(interrupted)" in stdout and "Traceback" not in stderr
+            proc.wait()
+    assert proc.returncode == 0, err
+    assert "published 0 messages (0 /clock)" in out and "(interrupted)" in out, out
+    assert "Traceback" not in err, err

@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from ament_index_python.packages import get_package_prefix
+from conftest import next_domain_id
 from mcap.reader import make_reader
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 
-from conftest import next_domain_id
 from ftrm_ros.model.closed_form import mode_response
 from ftrm_ros.model.modes import build_modal_model
 from ftrm_ros.model.params import BeamParams, ModelParams
@@ -44,7 +44,7 @@ def decoded(path, topic):
     """[(log_time, message)] of one topic, deserialised with rclpy (independent of the report)."""
     out = []
     with open(path, "rb") as f:
-        for schema, channel, message in make_reader(f).iter_messages(topics=[topic]):
+        for schema, _channel, message in make_reader(f).iter_messages(topics=[topic]):
             pkg, ns, name = schema.name.split("/")
             cls = getattr(importlib.import_module(f"{pkg}.{ns}"), name)
             out.append((message.log_time, deserialize_message(message.data, cls)))
@@ -152,6 +152,7 @@ def write_sine(path, amplitude=0.002, frequency_hz=2.0, dt=0.01, n=1000, offset=
                chunk_size_bytes=1024 * 1024):
     """Only /tip/deflection: offset + A sin(2π f t) on t = (k + 1) dt, one 7 mm spike sample."""
     from geometry_msgs.msg import Vector3Stamped
+
     from ftrm_ros.recording import McapRecorder
     t = (np.arange(n) + 1) * dt
     w = offset + amplitude * np.sin(2 * np.pi * frequency_hz * t)
@@ -195,6 +196,7 @@ def test_spectrum_is_amplitude_correct_and_settling_window_works(tmp_path):
 def test_truncated_recording_is_reported_and_says_so(tmp_path):
     """A recording cut in the middle of a chunk, as a SIGKILL leaves it (small chunks: many of them)."""
     from mcap.stream_reader import StreamReader
+
     from ftrm_ros.report import analyse, summary_text, write_outputs
     path = tmp_path / "full.mcap"
     write_sine(path, chunk_size_bytes=4096)

@@ -5,7 +5,7 @@ from scipy.optimize import brentq
 
 from ftrm_ros.model.closed_form import stationary_amplitude
 from ftrm_ros.model.modes import build_modal_model
-from ftrm_ros.model.motion import ConstantAcceleration, FourierDisturbance, HarmonicDisturbance, StageMotion
+from ftrm_ros.model.motion import ConstantAcceleration, HarmonicDisturbance, StageMotion
 from ftrm_ros.model.params import BeamParams, Damping, ModelParams
 from ftrm_ros.model.simulate import InitialConditions, simulate
 from ftrm_ros.model.stability import band_half_width, margins
