@@ -24,7 +24,9 @@ LAUNCHER = """#!{python}
 # Launcher written by ftrm_ros._ament_install so that `ros2 run {package} {name}` finds it.
 import sys
 from {module} import {attr}
-sys.exit({attr}())
+
+if __name__ == "__main__":  # worker processes (spawn) re-import this file
+    sys.exit({attr}())
 """
 
 

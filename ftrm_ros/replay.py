@@ -35,11 +35,23 @@ recorded log time and the clock never runs ahead of the messages. With ``--clock
 ``/clock`` channel (``sim.publish_clock``) is not replayed, so there is one clock. With ``--loop``
 the clock jumps back at every repetition, as time does.
 
-Files. A truncated recording (the sim was killed: no summary, no footer) is replayed up to the
-last readable record, with a note saying so. Errors exit with status 2 and one line on stderr
-(missing file, not an MCAP file, MCAP without the ``ros2`` profile, nothing replayable, a bad
-window, unknown ``--topics``). SIGINT/SIGTERM stop the replay cleanly (status 0); at the end the
-publishers wait (up to 0.5 s) until reliable subscribers acknowledged everything.
+Files. FILE is a ``.mcap`` file or a bag folder holding one recording (its ``metadata.yaml``,
+if any, names it; a folder with none, or with a recording split into several files, is an
+error naming them). A truncated recording (the sim was killed: no summary, no footer) is
+replayed up to the last readable record, with a note saying so; a file whose footer/summary
+is damaged but whose data section is complete is replayed entirely, as a stream. A damaged
+chunk (a flipped bit: its CRC does not match) is skipped and the replay goes on with the next
+one; a warning on stderr and a line on stdout name each one, with the log times it covered and
+how many messages of the replayed topics were lost. Those are partial results that say what
+is missing: status 0.
+
+Exit status. 0 when the replay ran (also when interrupted); 2, with one line on stderr, for
+every error: missing file, not an MCAP file, MCAP without the ``ros2`` profile, nothing
+replayable, a bad window (``--start`` after ``--end``, ``--end`` before 0), a window in which the
+selected topics have no message (an *empty window*: the message gives the log times the
+selected topics do have), unknown ``--topics``. These are found before any ROS set-up.
+SIGINT/SIGTERM stop the replay cleanly (status 0); at the end the publishers wait (up to 0.5 s)
+until reliable subscribers acknowledged everything.
 """
 from __future__ import annotations
 
@@ -48,8 +60,8 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Sequence
 
 from .mcap_io import McapRecording, RecordingFileError, message_class, qos_from_offered_profiles
 
@@ -95,7 +107,7 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=PROG, description="Republish a recorded ftrm_ros run (MCAP) with its original "
                      "timing, QoS and CDR bytes.", epilog="Times are recorded simulation times [s].")
-    parser.add_argument("file", help="the .mcap file (or a bag folder holding exactly one)")
+    parser.add_argument("file", help="the .mcap file (or a bag folder holding exactly one recording)")
     speed = parser.add_mutually_exclusive_group()
     speed.add_argument("--rate", type=_positive, default=1.0, metavar="R",
                        help="playback speed factor (default 1: real time)")
@@ -131,10 +143,10 @@ class ReplayStats:
     messages: int = 0
     clock_messages: int = 0
     passes: int = 0
-    first_log_time: Optional[int] = None
-    last_log_time: Optional[int] = None
+    first_log_time: int | None = None
+    last_log_time: int | None = None
     wall_s: float = 0.0
-    per_topic: Dict[str, int] = field(default_factory=dict)
+    per_topic: dict[str, int] = field(default_factory=dict)
     interrupted: bool = False
 
 
@@ -157,14 +169,15 @@ def _default_selected(topic: str) -> bool:
 class Replayer:
     """Decides what to publish and how (:meth:`plan`), then publishes it (:meth:`run`)."""
 
-    def __init__(self, recording: McapRecording, *, topics: Optional[Sequence[str]] = None,
-                 clock_hz: Optional[float] = None):
+    def __init__(self, recording: McapRecording, *, topics: Sequence[str] | None = None,
+                 clock_hz: float | None = None):
         self.rec = recording
         self.explicit = None if topics is None else [_normalise(t) for t in topics]
         self.clock_hz = clock_hz
-        self.topics: Dict[str, _Topic] = {}
-        self._by_channel: Dict[int, Optional[_Topic]] = {}
-        self._skipped: Dict[str, str] = {}
+        self.topics: dict[str, _Topic] = {}
+        self._by_channel: dict[int, _Topic | None] = {}
+        self._skipped: dict[str, str] = {}
+        self._damage_warned: set = set()
 
     # -- planning -----------------------------------------------------------------------------
     def _wanted(self, topic: str) -> bool:
@@ -192,11 +205,11 @@ class Replayer:
             _warn(f"{channel.topic}: {note}")
         return _Topic(channel.topic, schema.name, cls, qos)
 
-    def _topic_for(self, channel) -> Optional[_Topic]:
+    def _topic_for(self, channel) -> _Topic | None:
         cached = self._by_channel.get(channel.id, False)
         if cached is not False:
             return cached
-        result: Optional[_Topic] = None
+        result: _Topic | None = None
         if self._wanted(channel.topic):
             existing = self.topics.get(channel.topic)
             checked = self._check_channel(channel)
@@ -232,6 +245,37 @@ class Replayer:
             raise UsageError(f"nothing to replay in {self.rec.path.name}" + (f" ({why})" if why else
                                                                               " (no selected topics)"))
 
+    def check_window(self, start_ns: int | None, end_ns: int | None) -> None:
+        """Raise UsageError when no message of the selected topics lies in the window (read
+        until the first one that does)."""
+        for channel, _ in self.rec.messages(topics=self.explicit, start_ns=start_ns, end_ns=end_ns,
+                                            log_time_order=False, skip_damaged=True):
+            if self._topic_for(channel) is not None:
+                return
+        window = "" if start_ns is None and end_ns is None else \
+            f" in the window [{_fmt_t(start_ns)}, {_fmt_t(end_ns)}]"
+        first = last = None
+        for channel, message in self.rec.messages(topics=self.explicit, log_time_order=False, skip_damaged=True):
+            if self._topic_for(channel) is not None:
+                first = message.log_time if first is None else min(first, message.log_time)
+                last = message.log_time if last is None else max(last, message.log_time)
+        have = ("the selected topics have no readable message at all" if first is None else
+                f"the selected topics have log times {_fmt_t(first)} to {_fmt_t(last)}")
+        lost = self.lost_in(start_ns, end_ns)
+        damage = f"; {lost} messages in the window are lost in damaged chunks" if lost else ""
+        raise UsageError(f"no messages to replay{window} of {self.rec.path.name} ({have}{damage})")
+
+    def lost_in(self, start_ns: int | None = None, end_ns: int | None = None) -> int | None:
+        """Messages of the replayed topics in the window lost in the damaged chunks found so far."""
+        counts = [d.lost_count(self.topics, start_ns, end_ns) for d in self.rec.damaged.values()]
+        return None if any(c is None for c in counts) else sum(counts)
+
+    def warn_damage(self, start_ns: int | None, end_ns: int | None) -> None:
+        for offset, damaged in sorted(self.rec.damaged.items()):
+            if offset not in self._damage_warned:
+                self._damage_warned.add(offset)
+                _warn(f"{self.rec.path.name}: skipped a damaged {damaged.describe(self.topics, start_ns, end_ns)}")
+
     # -- publishing ---------------------------------------------------------------------------
     def create_publishers(self, node) -> None:
         for topic in self.topics.values():
@@ -244,7 +288,7 @@ class Replayer:
             self._clock_cls = Clock
             self._clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, QoSProfile(depth=10))
 
-    def publishers(self) -> List[object]:
+    def publishers(self) -> list[object]:
         pubs = [t.publisher for t in self.topics.values() if t.publisher is not None]
         if getattr(self, "_clock_pub", None) is not None:
             pubs.append(self._clock_pub)
@@ -255,9 +299,9 @@ class Replayer:
         msg.clock.sec, msg.clock.nanosec = divmod(log_time, 1_000_000_000)
         self._clock_pub.publish(msg)
 
-    def run(self, *, rate: float = 1.0, fast: bool = False, start_ns: Optional[int] = None,
-            end_ns: Optional[int] = None, loop: bool = False,
-            stop: Optional[threading.Event] = None) -> ReplayStats:
+    def run(self, *, rate: float = 1.0, fast: bool = False, start_ns: int | None = None,
+            end_ns: int | None = None, loop: bool = False,
+            stop: threading.Event | None = None) -> ReplayStats:
         """Publish the window once (or until ``stop`` with ``loop``); returns what was sent."""
         stop = stop or threading.Event()
         stats = ReplayStats()
@@ -269,7 +313,8 @@ class Replayer:
             base_log = base_wall = None
             last_clock = None
             sent_this_pass = 0
-            for channel, message in self.rec.messages(topics=topics_filter, start_ns=start_ns, end_ns=end_ns):
+            for channel, message in self.rec.messages(topics=topics_filter, start_ns=start_ns, end_ns=end_ns,
+                                                      skip_damaged=True):
                 topic = self._topic_for(channel)
                 if topic is None:
                     continue
@@ -296,6 +341,7 @@ class Replayer:
                     stats.first_log_time = log_time
                 if stats.last_log_time is None or log_time > stats.last_log_time:
                     stats.last_log_time = log_time
+            self.warn_damage(start_ns, end_ns)
             if not loop or sent_this_pass == 0:
                 break
         stats.interrupted = stop.is_set()
@@ -304,7 +350,7 @@ class Replayer:
         return stats
 
 
-def _window(args) -> tuple[Optional[int], Optional[int]]:
+def _window(args) -> tuple[int | None, int | None]:
     start_ns = None if args.start is None else max(0, int(round(args.start * 1e9)))
     end_ns = None if args.end is None else int(round(args.end * 1e9))
     if end_ns is not None and end_ns < 0:
@@ -314,11 +360,11 @@ def _window(args) -> tuple[Optional[int], Optional[int]]:
     return start_ns, end_ns
 
 
-def _fmt_t(ns: Optional[int]) -> str:
+def _fmt_t(ns: int | None) -> str:
     return "-" if ns is None else f"{ns * 1e-9:.3f} s"
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ros2 run ftrm_ros replay``; ``argv`` without the program name (default:
     ``sys.argv[1:]``); returns the exit status (0 ok, 2 error)."""
     try:
@@ -327,7 +373,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 0
 
 
-def _main(argv: Optional[Sequence[str]]) -> int:
+def _main(argv: Sequence[str] | None) -> int:
     argv = list(sys.argv if argv is None else [PROG, *argv])
     stop = threading.Event()
 
@@ -341,11 +387,16 @@ def _main(argv: Optional[Sequence[str]]) -> int:
         recording = McapRecording(args.file)
         replayer = Replayer(recording, topics=args.topics, clock_hz=args.clock)
         replayer.plan()
+        replayer.check_window(start_ns, end_ns)
     except (UsageError, RecordingFileError) as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2
-    if recording.truncated:
-        _warn(f"{recording.path.name} is truncated (no summary/footer: the recording did not finish); "
+    if recording.summary_error:
+        _warn(f"{recording.path.name} has no usable summary/footer ({recording.summary_error}): it is "
+              "truncated (the recording did not finish) or its end is damaged; replaying what is readable, "
+              "as a stream")
+    elif recording.truncated:
+        _warn(f"{recording.path.name} is truncated ({recording.tail_error or 'the recording did not finish'}); "
               "replaying the readable part")
 
     import rclpy
@@ -382,10 +433,11 @@ def _main(argv: Optional[Sequence[str]]) -> int:
         context.try_shutdown()
         for s, handler in previous.items():
             signal.signal(s, handler)
-    if stats.messages == 0 and not stats.interrupted:
+    if stats.messages == 0 and not stats.interrupted:  # found unreadable only now
         window = "" if start_ns is None and end_ns is None else \
             f" in the window [{_fmt_t(start_ns)}, {_fmt_t(end_ns)}]"
-        print(f"{PROG}: error: no messages to replay{window}", file=sys.stderr)
+        why = f" ({recording.tail_error})" if recording.tail_error else ""
+        print(f"{PROG}: error: no messages to replay{window}{why}", file=sys.stderr)
         return 2
     speed = "as fast as possible" if args.fast else f"at rate {args.rate:g}"
     print(f"{PROG}: published {stats.messages} messages ({stats.clock_messages} /clock) {speed}, log times "
@@ -395,6 +447,16 @@ def _main(argv: Optional[Sequence[str]]) -> int:
         print(f"{PROG}: the file is truncated: replayed its readable part (up to log time "
               f"{_fmt_t(stats.last_log_time)})"
               + (f" ({recording.tail_error})" if recording.tail_error else ""), flush=True)
+    elif recording.summary_error and not stats.interrupted:
+        print(f"{PROG}: the file's end is damaged or missing ({recording.summary_error}), but its data "
+              "section is complete: replayed it as a stream", flush=True)
+    if recording.damaged:
+        lost = replayer.lost_in(start_ns, end_ns)
+        print(f"{PROG}: the file is damaged: skipped {len(recording.damaged)} unreadable chunk(s), "
+              + ("an unknown number of" if lost is None else str(lost))
+              + " messages of the replayed topics lost: "
+              + "; ".join(d.describe(replayer.topics, start_ns, end_ns)
+                          for _, d in sorted(recording.damaged.items())), flush=True)
     return 0
 
 

@@ -33,8 +33,16 @@ log amplitude (its uncertainty is well below the bin spacing 1/(N dt), which is 
 recorded changes, beam/model ones only after a recorded reset), checked against the values the
 node published in ``/diagnostics`` when present (which are used if the parameters are missing).
 
-Exit status 0, or 2 with one line on stderr (missing/foreign/non-ROS 2 file, no tip deflection
-in it, output folder not writable).
+Damaged files. A chunk that fails its CRC or does not decompress (a flipped bit) is left out and
+the report is made of the rest; the summary says DAMAGED and lists every chunk left out with its
+log times and the messages lost per topic (from the file's message indexes), the plot's title
+says so too, and the per-topic sequence gaps those messages leave are not counted as recorder
+drops. A file whose footer or summary is cut off or damaged is read as a stream; when its data
+section is complete the summary says so (nothing is lost), else it is TRUNCATED as above. A bag
+folder is read when it holds one recording (see ``ftrm_ros.mcap_io.resolve_recording_path``).
+
+Exit status 0, or 2 with one line on stderr (missing/foreign/non-ROS 2 file, a folder without
+exactly one recording, no tip deflection in it, output folder not writable).
 """
 from __future__ import annotations
 
@@ -43,13 +51,14 @@ import csv
 import math
 import os
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any
 
 import numpy as np
 
-from .mcap_io import McapRecording, RecordingFileError, recorded_parameters
+from .mcap_io import DamagedChunk, McapRecording, RecordingFileError, recorded_parameters
 
 PROG = "report"
 DEFAULT_SETTLE_S = 1.0
@@ -96,34 +105,42 @@ class RunReport:
 
     path: Path
     truncated: bool
-    tail_error: Optional[str]
+    tail_error: str | None
     library: str
     profile: str
     # high-rate series, one entry per stamp (NaN where a stream has no sample)
     stamps_ns: np.ndarray
-    columns: Dict[str, np.ndarray]
+    columns: dict[str, np.ndarray]
     # per-topic bookkeeping
-    counts: Dict[str, int]
-    dropped: Dict[str, int]
-    first_log_ns: Optional[int]
-    last_log_ns: Optional[int]
+    counts: dict[str, int]
+    dropped: dict[str, int]
+    first_log_ns: int | None
+    last_log_ns: int | None
     # margins over time
     margins_t: np.ndarray
     margins: np.ndarray  # (samples, modes), NaN-padded
     # parameters
-    parameters: Optional[Dict[str, Any]]
+    parameters: dict[str, Any] | None
     parameters_source: str
-    final_parameters: Optional[Dict[str, Any]]
-    changes: List[Tuple[float, str, Any]]
-    resets: List[float]
-    epsilons: List[float]
-    omega: Optional[np.ndarray]
+    final_parameters: dict[str, Any] | None
+    changes: list[tuple[float, str, Any]]
+    resets: list[float]
+    epsilons: list[float]
+    omega: np.ndarray | None
     omega_source: str
-    diagnostics_omega: Optional[np.ndarray]
+    diagnostics_omega: np.ndarray | None
     settle_s: float
-    spectrum: Optional[Spectrum] = None
-    stats: Dict[str, Any] = field(default_factory=dict)
-    bag_metadata_count: Optional[int] = None
+    spectrum: Spectrum | None = None
+    stats: dict[str, Any] = field(default_factory=dict)
+    bag_metadata_count: int | None = None
+    damaged: list[DamagedChunk] = field(default_factory=list)  # chunks left out
+    summary_error: str | None = None  # what is wrong with the file's end (read as a stream)
+
+    @property
+    def lost(self) -> int | None:
+        """Messages lost in damaged chunks (None: unknown), 0 without damage."""
+        counts = [d.lost_count() for d in self.damaged]
+        return None if any(c is None for c in counts) else sum(counts)
 
     @property
     def t(self) -> np.ndarray:
@@ -187,7 +204,7 @@ def _parameter_value(value: Any) -> Any:
             9: lambda: list(value.string_array_value)}.get(kind, lambda: None)()
 
 
-def natural_frequencies(params: Dict[str, Any]) -> np.ndarray:
+def natural_frequencies(params: dict[str, Any]) -> np.ndarray:
     """ω_n [rad/s] of the beam and model of ``params`` (the sim's parameter names)."""
     from .model.modes import build_modal_model
     from .model.params import BeamParams, Damping, ModelParams
@@ -213,7 +230,7 @@ class _Decoders:
         from mcap_ros2.decoder import DecoderFactory
         self._factory = DecoderFactory()
         self._rec = recording
-        self._by_schema: Dict[int, Any] = {}
+        self._by_schema: dict[int, Any] = {}
 
     def decode(self, channel, data: bytes):
         decoder = self._by_schema.get(channel.schema_id)
@@ -225,7 +242,7 @@ class _Decoders:
         return decoder(data)
 
 
-def _role(recording: McapRecording, channel) -> Optional[str]:
+def _role(recording: McapRecording, channel) -> str | None:
     if channel.message_encoding != "cdr":
         return None
     type_name = recording.type_name(channel)
@@ -239,28 +256,28 @@ def _ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def analyse(path: "str | os.PathLike[str]", settle_s: float = DEFAULT_SETTLE_S) -> RunReport:
+def analyse(path: str | os.PathLike[str], settle_s: float = DEFAULT_SETTLE_S) -> RunReport:
     """Read ``path`` once and compute everything the report shows. Raises RecordingFileError /
     ReportError (one-line messages)."""
     rec = McapRecording(path)
     rec.require_ros2()
     decoders = _Decoders(rec)
-    roles: Dict[int, Optional[str]] = {}
-    counts: Dict[str, int] = {}
-    last_sequence: Dict[str, int] = {}
-    first_sequence: Dict[str, int] = {}
-    deflection: Dict[int, float] = {}
-    position: Dict[int, float] = {}
-    joints: Dict[int, Tuple[float, float, float]] = {}
-    margins_t: List[float] = []
-    margins: List[List[float]] = []
-    diag_omega: Dict[int, float] = {}
-    param_events: List[Tuple[int, Any]] = []
-    resets: List[float] = []
+    roles: dict[int, str | None] = {}
+    counts: dict[str, int] = {}
+    last_sequence: dict[str, int] = {}
+    first_sequence: dict[str, int] = {}
+    deflection: dict[int, float] = {}
+    position: dict[int, float] = {}
+    joints: dict[int, tuple[float, float, float]] = {}
+    margins_t: list[float] = []
+    margins: list[list[float]] = []
+    diag_omega: dict[int, float] = {}
+    param_events: list[tuple[int, Any]] = []
+    resets: list[float] = []
     first_log = last_log = None
-    undecodable: Dict[str, str] = {}
+    undecodable: dict[str, str] = {}
 
-    for channel, message in rec.messages(log_time_order=False):  # file order = causal order
+    for channel, message in rec.messages(log_time_order=False, skip_damaged=True):  # file order = causal order
         topic = channel.topic
         counts[topic] = counts.get(topic, 0) + 1
         if message.sequence:
@@ -311,7 +328,9 @@ def analyse(path: "str | os.PathLike[str]", settle_s: float = DEFAULT_SETTLE_S) 
                 param_events.append((log_time, "reset"))
 
     if not deflection:
-        where = "in the readable part of this truncated file" if rec.truncated else "in the file"
+        where = "in the readable part of this truncated file" if rec.truncated else \
+            (f"in the readable part of this damaged file ({len(rec.damaged)} damaged chunk(s) left out)"
+             if rec.damaged else "in the file")
         raise ReportError(f"{rec.path}: no tip deflection (geometry_msgs/msg/Vector3Stamped on .../tip/deflection) "
                           f"{where}; nothing to report")
 
@@ -335,7 +354,7 @@ def analyse(path: "str | os.PathLike[str]", settle_s: float = DEFAULT_SETTLE_S) 
     # Parameters: the metadata record, else the first event's new_parameters; then changes.
     params = recorded_parameters(rec.metadata)
     source = "the ftrm_ros.parameters metadata record"
-    changes: List[Tuple[float, str, Any]] = []
+    changes: list[tuple[float, str, Any]] = []
     if params is None:
         for _, event in param_events:
             if event != "reset" and len(event.new_parameters):
@@ -345,8 +364,8 @@ def analyse(path: "str | os.PathLike[str]", settle_s: float = DEFAULT_SETTLE_S) 
     if params is None:
         source = "not recorded"
     final = dict(params) if params is not None else None
-    pending: Dict[str, Any] = {}
-    epsilons: List[float] = []
+    pending: dict[str, Any] = {}
+    epsilons: list[float] = []
 
     def note_epsilon(p):
         if p and p.get("disturbance.amplitude", 0) and p.get("disturbance.frequency") is not None:
@@ -399,15 +418,21 @@ def analyse(path: "str | os.PathLike[str]", settle_s: float = DEFAULT_SETTLE_S) 
         except Exception:  # noqa: BLE001 - informative only
             bag_count = None
 
+    lost_per_topic: dict[str, int] = {}
+    for damaged in rec.damaged.values():
+        for topic, times in (damaged.lost or {}).items():
+            lost_per_topic[topic] = lost_per_topic.get(topic, 0) + len(times)
+    gaps = {t: last_sequence[t] - first_sequence[t] + 1 - counts[t] - lost_per_topic.get(t, 0)
+            for t in last_sequence}
     report = RunReport(
         path=rec.path, truncated=rec.truncated, tail_error=rec.tail_error, library=rec.header.library,
         profile=rec.header.profile, stamps_ns=stamps, columns=columns, counts=counts,
-        dropped={t: last_sequence[t] - first_sequence[t] + 1 - counts[t] for t in last_sequence
-                 if last_sequence[t] - first_sequence[t] + 1 - counts[t] > 0},
+        dropped={t: n for t, n in gaps.items() if n > 0},
         first_log_ns=first_log, last_log_ns=last_log, margins_t=np.array(margins_t), margins=margin_array,
         parameters=params, parameters_source=source, final_parameters=final, changes=changes, resets=resets,
         epsilons=epsilons, omega=omega, omega_source=omega_source, diagnostics_omega=diagnostics_omega,
-        settle_s=float(settle_s), bag_metadata_count=bag_count)
+        settle_s=float(settle_s), bag_metadata_count=bag_count,
+        damaged=sorted(rec.damaged.values(), key=lambda d: d.offset), summary_error=rec.summary_error)
     report.stats["undecodable"] = undecodable
     report.stats["initial_omega"] = initial_omega
     _statistics(report)
@@ -447,15 +472,32 @@ def _mm(x: float) -> str:
     return f"{x * 1e3:.4f} mm"
 
 
-def summary_text(r: RunReport, outputs: Optional[Dict[str, Path]] = None) -> str:
+def summary_text(r: RunReport, outputs: dict[str, Path] | None = None) -> str:
     s = r.stats
     lines = [f"ftrm_ros report: {r.path.name}"]
     if r.truncated:
         lines.append(f"file: {r.path} -- TRUNCATED (the recording did not finish: no summary/footer); "
                      f"reported its readable part, up to log time {r.last_log_ns * 1e-9:.3f} s"
                      + (f"; reading stopped: {r.tail_error}" if r.tail_error else ""))
+    elif r.damaged:
+        lost = r.lost
+        lines.append(f"file: {r.path} -- DAMAGED: {len(r.damaged)} chunk(s) unreadable and left out, "
+                     + ("an unknown number of" if lost is None else str(lost))
+                     + " messages lost; reported the rest")
+    elif r.summary_error:
+        lines.append(f"file: {r.path} (data section complete, nothing lost; the end of the file is "
+                     f"damaged or missing: {r.summary_error}; read as a stream)")
     else:
         lines.append(f"file: {r.path} (complete)")
+    for damaged in r.damaged:
+        lines.append(f"  damaged {damaged.describe()}")
+    if r.damaged and r.truncated:
+        lines.append("  (and the file is truncated: see above)")
+    elif r.damaged and r.summary_error:
+        lines.append(f"  the end of the file is damaged or missing too ({r.summary_error}): read as a "
+                     "stream, the data section is complete apart from the chunks above")
+    if r.tail_error and not r.truncated:
+        lines.append(f"note: {r.tail_error}")
     lines.append(f"recorded by: {r.library or '?'} (profile {r.profile})")
     total = sum(r.counts.values())
     duration = (r.last_log_ns - r.first_log_ns) * 1e-9 if r.first_log_ns is not None else 0.0
@@ -559,6 +601,10 @@ def write_plot(r: RunReport, path: Path) -> None:
     fig, axes = plt.subplots(4, 1, figsize=(10, 12), constrained_layout=True)
     t = r.t
     title = f"{r.path.name}" + ("  [TRUNCATED: readable part only]" if r.truncated else "")
+    if r.damaged:
+        lost = r.lost
+        title += (f"  [DAMAGED: {len(r.damaged)} chunk(s) left out, "
+                  f"{'?' if lost is None else lost} messages lost]")
     fig.suptitle(title)
     ax = axes[0]
     ax.plot(t, r.w * 1e3, lw=0.8, color="tab:blue")
@@ -628,7 +674,7 @@ def write_plot(r: RunReport, path: Path) -> None:
     plt.close(fig)
 
 
-def write_outputs(r: RunReport, out_dir: Path) -> Dict[str, Path]:
+def write_outputs(r: RunReport, out_dir: Path) -> dict[str, Path]:
     """Write the PNG, CSV and summary into ``out_dir`` (created); returns their paths."""
     stem = r.path.stem
     try:
@@ -657,7 +703,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ros2 run ftrm_ros report``; ``argv`` without the program name."""
     args_in = list(sys.argv[1:] if argv is None else argv)
     if "--ros-args" in args_in:  # `ros2 run` users may pass ROS arguments: they mean nothing here

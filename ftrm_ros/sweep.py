@@ -38,14 +38,22 @@ Execution: rows are grouped by modal model (each worker builds a model once and 
 into chunks of ``chunk_size`` rows and run on a ``concurrent.futures.ProcessPoolExecutor`` with
 one worker per core (``backend="processes"``, the default), in this process
 (``backend="serial"``) or on a Dask cluster (``backend="dask"``, needs ``dask.distributed``: pass
-a ``client``, or the current default client is used, or a local cluster is started for the
-call). Every run is one whole-trajectory, vectorised pass of the exact stepper
+a ``client``, or the current default client is used, or a local cluster of worker processes is
+started for the call; it works from the installed ``sweep`` launcher and from scripts without an
+``if __name__ == "__main__":`` guard, see ``_workers_skip_main_script``).
+
+The settings (duration, dt, settle_time, allowable_amplitude, chunk_size, max_workers) are
+checked before anything runs (``ValueError`` naming the setting). The CLI also refuses, with exit
+status 2 and one line naming the option and value, any value that is out of range on its own
+(``check_values``), a ``--set`` with several values, a parameter given twice and an output file
+it cannot write; ``--out -`` (the default) writes the CSV to stdout and the summary to stderr. Every run is one whole-trajectory, vectorised pass of the exact stepper
 (``ftrm_ros.model.simulate``: the blocked scan of ``ModalStepper.run``), and all three backends give
 bit-identical tables.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import io
 import itertools
@@ -61,7 +69,7 @@ from typing import Any
 
 import numpy as np
 
-from .model.errors import ParameterError
+from .model.errors import ParameterError, check_real
 from .model.modes import ModalModel, build_modal_model
 from .model.motion import ConstantAcceleration, HarmonicDisturbance, StageMotion
 from .model.params import BeamParams, Damping, ModelParams
@@ -315,6 +323,44 @@ def expand_grid(grid: Mapping[str, Sequence[Any]], fixed: Mapping[str, Any] | No
     return rows
 
 
+def check_settings(duration: float, dt: float, settle_time: float | None,
+                   allowable_amplitude: float) -> tuple[float, float, float, float]:
+    """The settings of a whole sweep as floats (settle_time None: duration/2); raises
+    ``ParameterError`` (a ``ValueError``) naming the setting. They are the same for every row,
+    so a bad one is refused here rather than turned into an ``error`` in every row."""
+    duration = check_real("duration", duration, low=0.0, high=1e7, unit="s")  # simulate's limits
+    dt = check_real("dt", dt, low=1e-7, high=0.1, unit="s")                     # the stepper's
+    settle = 0.5 * duration if settle_time is None else check_real(
+        "settle_time", settle_time, low=0.0, high=duration, unit="s")
+    allowable = check_real("allowable_amplitude", allowable_amplitude, low=1e-9, high=10.0, unit="m")
+    return duration, dt, settle, allowable
+
+
+def check_values(grid: Mapping[str, Sequence[Any]], fixed: Mapping[str, Any] | None = None) -> None:
+    """Check every value of ``grid`` and ``fixed`` on its own (all other parameters at their
+    defaults); raises ``ValueError`` naming the parameter and the value.
+
+    ``sweep`` itself turns a parameter set that cannot run into an ``error`` row, which is right
+    for combinations (``forcing="paper"`` with a tip mass, a dt too coarse for one ε); a value
+    that is out of its range whatever the others are (a negative length, ``forcing="bogus"``) is a
+    typo, which the CLI refuses with this before running anything.
+    """
+    expand_grid({}, dict(fixed or {}))  # unknown names
+    expand_grid(grid)
+    items = [(name, v, "swept") for name, values in grid.items()
+             for v in [row[name] for row in expand_grid({name: values})]]
+    items += [(name, value, "fixed") for name, value in (fixed or {}).items()]
+    for name, value, how in items:
+        params = {n: _coerce(n, d) for n, d in SWEEP_PARAMETERS.items()}
+        params[name] = _coerce(name, value)
+        try:
+            _build_objects(params)
+        except ParameterError as exc:
+            raise ValueError(f"{how} parameter {name}: {exc}") from None
+        except (TypeError, ValueError) as exc:  # e.g. a string where a number belongs
+            raise ValueError(f"{how} parameter {name} = {value!r} is not allowed: {exc}") from None
+
+
 def _model_key(p: Mapping[str, Any]) -> tuple:
     return tuple(str(p[k]) for k in ("length", "width", "thickness", "youngs_modulus", "density",
                                      "tip_mass", "tip_rotary_inertia", "num_modes", "forcing",
@@ -409,9 +455,13 @@ def sweep(grid: Mapping[str, Sequence[Any]], duration: float = 10.0, dt: float =
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    settle = 0.5 * duration if settle_time is None else float(settle_time)
+    duration, dt, settle, allowable_amplitude = check_settings(duration, dt, settle_time,
+                                                               allowable_amplitude)
     rows = expand_grid(grid, fixed)
-    workers = max_workers or _default_workers()
+    if max_workers is not None and (isinstance(max_workers, bool) or int(max_workers) != max_workers
+                                    or max_workers < 1):
+        raise ValueError(f"max_workers must be a positive integer, got {max_workers!r}")
+    workers = int(max_workers) if max_workers is not None else _default_workers()
     if chunk_size is None:
         chunk_size = max(1, math.ceil(len(rows) / (4 * workers)))
     if int(chunk_size) != chunk_size or chunk_size < 1:
@@ -433,8 +483,9 @@ def sweep(grid: Mapping[str, Sequence[Any]], duration: float = 10.0, dt: float =
             for chunk in chunks:
                 collect(task(chunk))
         elif backend == "processes":
-            with ProcessPoolExecutor(max_workers=min(workers, len(chunks)),
-                                     initializer=single_threaded_blas) as pool:
+            with _workers_skip_main_script(), \
+                    ProcessPoolExecutor(max_workers=min(workers, len(chunks)),
+                                        initializer=single_threaded_blas) as pool:
                 for future in as_completed([pool.submit(task, c) for c in chunks]):
                     collect(future.result())
         else:
@@ -455,24 +506,56 @@ def sweep(grid: Mapping[str, Sequence[Any]], duration: float = 10.0, dt: float =
 def _run_dask(task: Callable, chunks: list, client: Any, collect: Callable) -> None:
     """Run the chunks as Dask futures on ``client`` (or the default client, or a local cluster)."""
     try:
-        from dask.distributed import Client, LocalCluster, as_completed as dask_as_completed, get_client
+        from dask.distributed import Client, LocalCluster, get_client
+        from dask.distributed import as_completed as dask_as_completed
     except ImportError as exc:
         raise ImportError("backend='dask' needs dask.distributed (pip install 'dask[distributed]')") from exc
-    owned = None
-    if client is None:
-        try:
-            client = get_client()
-        except ValueError:
-            owned = LocalCluster(n_workers=_default_workers(), threads_per_worker=1, processes=True)
-            client = Client(owned)
-    try:
+    with contextlib.ExitStack() as stack:  # closes what it started: client, cluster, then the guard
+        if client is None:
+            try:
+                client = get_client()
+            except ValueError:
+                # Worker processes are spawned: keep them from re-running the launcher script. No
+                # dashboard (nobody looks at it, and port 8787 may be taken).
+                stack.enter_context(_workers_skip_main_script())
+                cluster = stack.enter_context(LocalCluster(
+                    n_workers=_default_workers(), threads_per_worker=1, processes=True,
+                    dashboard_address=None))
+                client = stack.enter_context(Client(cluster))
         futures = client.map(task, chunks, pure=False)
         for future in dask_as_completed(futures):
             collect(future.result())
+
+
+@contextlib.contextmanager
+def _workers_skip_main_script():
+    """While active, processes started with multiprocessing's "spawn" (or "forkserver") method do
+    not import this program's ``__main__`` script in the child.
+
+    A spawned child first re-imports the parent's main module, from ``__main__.__spec__`` or else
+    from ``__main__.__file__``. The launchers of the installed executables (``lib/ftrm_ros/sweep``,
+    and a user's script without an ``if __name__ == "__main__":`` guard) call ``main()`` at import
+    time: every worker would run the whole sweep again, and start processes of its own during its
+    bootstrap, which multiprocessing refuses ("An attempt has been made to start a new process
+    before the current process has finished its bootstrapping phase"; dask reports it as
+    "Nanny failed to start"). The sweep's workers need nothing from ``__main__`` (the tasks are
+    this module's functions, the rows plain numbers and strings), so a script's ``__file__`` is
+    hidden from the preparation data meanwhile, as for ``python -c``. A main module run with
+    ``python -m`` (it has a ``__spec__``) is imported by name, under ``__mp_main__``, which does
+    not run its guarded ``main()``: it is left alone.
+    """
+    main = sys.modules.get("__main__")
+    hide = (main is not None and getattr(getattr(main, "__spec__", None), "name", None) is None
+            and "__file__" in vars(main))
+    if not hide:
+        yield
+        return
+    saved = main.__file__
+    del main.__file__
+    try:
+        yield
     finally:
-        if owned is not None:
-            client.close()
-            owned.close()
+        main.__file__ = saved
 
 
 # --------------------------------------------------------------------------------------------
@@ -480,13 +563,28 @@ def _run_dask(task: Callable, chunks: list, client: Any, collect: Callable) -> N
 # --------------------------------------------------------------------------------------------
 
 def parse_values(name: str, text: str) -> list[Any]:
-    """``"0.001,0.003"`` → [0.001, 0.003]; ``"0:20:41"`` → 41 evenly spaced values 0 … 20."""
+    """``"0.001,0.003"`` → [0.001, 0.003]; ``"0:20:41"`` → 41 evenly spaced values 0 … 20.
+
+    Raises ``ValueError`` naming the parameter and the text that is not a number."""
     if name in _STRING_PARAMETERS:
         return [s.strip() for s in text.split(",") if s.strip()]
+
+    def number(part: str, what: str = "a number") -> float:
+        try:
+            return float(part)
+        except ValueError:
+            raise ValueError(f"{name}={text}: {part.strip()!r} is not {what}") from None
+
     if text.count(":") == 2:
         start, stop, num = text.split(":")
-        return list(np.linspace(float(start), float(stop), int(num)))
-    return [float(s) for s in text.split(",") if s.strip()]
+        count = number(num, "a whole number of values")
+        if not count.is_integer() or count < 1:
+            raise ValueError(f"{name}={text}: the number of values must be a whole number >= 1, "
+                             f"got {num.strip()!r}")
+        return list(np.linspace(number(start), number(stop), int(count)))
+    if ":" in text:
+        raise ValueError(f"{name}={text}: a range is start:stop:num (three fields)")
+    return [number(s) for s in text.split(",") if s.strip()]
 
 
 def _name_value(text: str) -> tuple[str, str]:
@@ -520,19 +618,51 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     single_threaded_blas()  # a program of its own: one BLAS thread, as in the workers
+    created = False  # the output file did not exist before: remove it when nothing is written
     try:
-        grid = {name: parse_values(name, value) for name, value in args.grid}
-        fixed = {name: parse_values(name, value)[0] for name, value in args.set}
+        grid: dict[str, list[Any]] = {}
+        fixed: dict[str, Any] = {}
+        for option, pairs, target in (("--grid", args.grid, grid), ("--set", args.set, fixed)):
+            for name, value in pairs:
+                if name in target:
+                    raise ValueError(f"{option} {name} is given twice")
+                try:
+                    values = parse_values(name, value)
+                except ValueError as exc:
+                    raise ValueError(f"{option} {exc}") from None
+                if option == "--set" and len(values) != 1:
+                    raise ValueError(f"--set {name}={value}: a fixed parameter takes one value, got "
+                                     f"{len(values)} (use --grid to sweep it)")
+                target[name] = values if option == "--grid" else values[0]
+        check_values(grid, fixed)
+        try:
+            check_settings(args.duration, args.dt, args.settle_time, args.allowable_amplitude)
+        except ParameterError as exc:
+            raise ValueError(f"--{exc.name.replace('_', '-')} {exc.value!r}: {exc.allowed}") from None
+        if args.workers is not None and args.workers < 1:
+            raise ValueError(f"--workers must be >= 1, got {args.workers}")
+        if args.out != "-":  # fail before the runs, not after them (and truncate nothing yet)
+            exists = os.path.lexists(args.out)
+            try:
+                with open(args.out, "a", encoding="utf-8"):
+                    created = not exists
+            except OSError as exc:
+                raise ValueError(f"cannot write {args.out}: {exc.strerror or exc}") from None
         table = sweep(grid, args.duration, args.dt, fixed=fixed, settle_time=args.settle_time,
                       allowable_amplitude=args.allowable_amplitude, backend=args.backend,
                       chunk_size=args.chunk_size, max_workers=args.workers, progress=not args.quiet)
+        if args.out == "-":
+            table.to_csv(sys.stdout)
+        else:
+            try:
+                table.to_csv(args.out)
+            except OSError as exc:
+                raise ValueError(f"cannot write {args.out}: {exc.strerror or exc}") from None
     except (ValueError, ImportError) as exc:
-        print(f"sweep: {exc}", file=sys.stderr)
+        if created:
+            os.unlink(args.out)
+        print(f"sweep: error: {exc}", file=sys.stderr)
         return 2
-    if args.out == "-":
-        table.to_csv(sys.stdout)
-    else:
-        table.to_csv(args.out)
     if not args.quiet:
         failed = sum(1 for r in table.rows if r["error"])
         print(f"sweep: {len(table)} runs in {table.elapsed:.2f} s ({table.meta['backend']}, "
