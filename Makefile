@@ -14,7 +14,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 RUN_DIR ?= runs
 
-.PHONY: setup run test bench figures report clean
+.PHONY: setup run test lint bench figures report clean
 
 setup: $(STAMP)
 
@@ -34,7 +34,11 @@ run: setup
 	    -p sim.duration:=10.0 -p record.path:=$(RUN_DIR)/
 
 test: setup
+	$(VENV)/bin/ruff check .
 	$(PY) -m pytest -q
+
+lint: setup
+	$(VENV)/bin/ruff check .
 
 bench: setup
 	$(PY) bench/bench_core.py

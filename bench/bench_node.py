@@ -45,10 +45,10 @@ def rss_mb(pid: int) -> float:
 
 def measure(label: str, params: dict, seconds: float, domain: int, extra_args=()) -> dict:
     import rclpy
+    from geometry_msgs.msg import Vector3Stamped
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile
-    from geometry_msgs.msg import Vector3Stamped
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     args = [sim_executable(), *extra_args, "--ros-args"]

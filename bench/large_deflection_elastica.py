@@ -70,7 +70,7 @@ def run_rod(acceleration: float, gamma: float, epsilon: float, duration: float, 
     class SliderFrameInertia(ea.NoForces):
         """−m_i s̈(t) ê_y on every node: the translating slider frame's only fictitious force."""
 
-        def apply_forces(self, system, time=np.float64(0.0)):
+        def apply_forces(self, system, time=np.float64(0.0)):  # noqa: B008 - PyElastica's signature
             system.external_forces[1, :] -= system.mass * s_ddot(float(time))
 
     class TipRecorder(ea.CallBackBaseClass):

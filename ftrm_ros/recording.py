@@ -66,10 +66,11 @@ import os
 import re
 import threading
 import time
+from collections.abc import Callable, Mapping, Sequence
 from datetime import datetime
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Union
 
 import yaml
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
@@ -116,7 +117,7 @@ PathLike = Union[str, "os.PathLike[str]"]
 # Output path
 # --------------------------------------------------------------------------------------------
 
-def resolve_output_path(path: PathLike, now: Optional[datetime] = None) -> Path:
+def resolve_output_path(path: PathLike, now: datetime | None = None) -> Path:
     """Return the absolute path of the MCAP file to create for the user-given ``path``.
 
     - ``path`` names an existing folder, or ends in ``/``: the file is
@@ -189,7 +190,7 @@ _PRIMITIVE_TYPES = frozenset({
 _MAX_DEFINITION_DEPTH = 50  # ROSBAG2_CPP_LOCAL_MESSAGE_DEFINITION_SOURCE_MAX_RECURSION_DEPTH
 
 
-def _split_type_name(type_name: str) -> Tuple[str, str, str]:
+def _split_type_name(type_name: str) -> tuple[str, str, str]:
     """``(package, namespace, Type)`` from ``pkg/msg/Type`` or ``pkg/Type`` (namespace ``msg``)."""
     match = _TYPE_NAME_WITH_NAMESPACE.match(type_name)
     if match:
@@ -214,13 +215,13 @@ def _interface_file(type_name: str, extension: str) -> Path:
     return path
 
 
-@lru_cache(maxsize=None)
+@cache
 def _msg_file_text(type_name: str) -> str:
     # Bytes as installed (rosbag2 reads the file unmodified; no newline translation).
     return _interface_file(type_name, ".msg").read_bytes().decode("utf-8")
 
 
-def _msg_dependencies(text: str, package: str) -> List[str]:
+def _msg_dependencies(text: str, package: str) -> list[str]:
     """Field types of a ``.msg`` text that are not primitives, qualified and sorted
     (rosbag2: ``parse_msg_dependencies`` into a ``std::set<std::string>``)."""
     found = set()
@@ -232,7 +233,7 @@ def _msg_dependencies(text: str, package: str) -> List[str]:
     return sorted(found)
 
 
-@lru_cache(maxsize=None)
+@cache
 def message_definition(type_name: str) -> str:
     """The complete ``ros2msg`` definition of ``type_name`` as rosbag2 stores it in a Schema.
 
@@ -261,7 +262,7 @@ def message_definition(type_name: str) -> str:
     return append_recursive(type_name, _MAX_DEFINITION_DEPTH)
 
 
-@lru_cache(maxsize=None)
+@cache
 def type_description_hash(type_name: str) -> str:
     """The ``RIHS01_<sha256>`` type description hash of ``type_name`` (REP 2016), read from the
     ``share/<pkg>/msg/<Type>.json`` type description that rosidl installs beside the ``.msg``.
@@ -306,7 +307,7 @@ _LIVELINESS_NAMES = {
 }
 
 
-def _rmw_time(duration: Any) -> Dict[str, int]:
+def _rmw_time(duration: Any) -> dict[str, int]:
     """``rmw_time_t`` as rosbag2 writes it: ``{sec, nsec}`` of a duration in nanoseconds
     (rclpy's ``Infinite`` is INT64_MAX ns = RMW_DURATION_INFINITE {9223372036, 854775807};
     0 ns = RMW_DURATION_UNSPECIFIED)."""
@@ -314,7 +315,7 @@ def _rmw_time(duration: Any) -> Dict[str, int]:
     return {"sec": nanoseconds // 1_000_000_000, "nsec": nanoseconds % 1_000_000_000}
 
 
-def _qos_profile_dict(qos: QoSProfile) -> Dict[str, Any]:
+def _qos_profile_dict(qos: QoSProfile) -> dict[str, Any]:
     """One QoS profile as rosbag2 Jazzy encodes it (rosbag2_storage qos.cpp,
     ``YAML::convert<rclcpp::QoS>::encode`` with version 9): keys in this order."""
     return {
@@ -352,7 +353,7 @@ def offered_qos_profiles_yaml(profiles: Sequence[QoSProfile]) -> str:
 class RecordingError(RuntimeError):
     """Recording stopped because writing the file failed; ``__cause__`` is the ``OSError``."""
 
-    def __init__(self, message: str, path: Path, errno_: Optional[int]):
+    def __init__(self, message: str, path: Path, errno_: int | None):
         super().__init__(message)
         self.path = path
         self.errno = errno_
@@ -372,7 +373,7 @@ class _FileSink:
         self.position = 0
         self.committed = 0
 
-    def write(self, data: Union[bytes, bytearray, memoryview]) -> int:
+    def write(self, data: bytes | bytearray | memoryview) -> int:
         view = memoryview(data)
         size = len(view)
         offset = 0
@@ -458,8 +459,8 @@ class McapRecorder:
 
     def __init__(self, path: PathLike, *, flush_period_s: float = 1.0, max_queue: int = 20_000,
                  chunk_size_bytes: int = 1024 * 1024,
-                 on_error: Optional[Callable[[RecordingError], None]] = None,
-                 custom_data: Optional[Mapping[str, str]] = None):
+                 on_error: Callable[[RecordingError], None] | None = None,
+                 custom_data: Mapping[str, str] | None = None):
         if not flush_period_s > 0:
             raise ValueError(f"flush_period_s must be > 0, got {flush_period_s!r}")
         if max_queue < 1:
@@ -472,8 +473,8 @@ class McapRecorder:
         self._max_queue = int(max_queue)
         self._wake_threshold = max(1, self._max_queue // 2)
         self._on_error = on_error
-        self._queue: "collections.deque[tuple]" = collections.deque()
-        self._topics: Dict[str, _Topic] = {}
+        self._queue: collections.deque[tuple] = collections.deque()
+        self._topics: dict[str, _Topic] = {}
         self._accepting = True
         self._closed = False
         self._close_lock = threading.Lock()
@@ -481,13 +482,13 @@ class McapRecorder:
         self._dropped = 0
         self._written = 0
         self._pending = 0
-        self._log_time_min: Optional[int] = None
-        self._log_time_max: Optional[int] = None
-        self._error: Optional[RecordingError] = None
+        self._log_time_min: int | None = None
+        self._log_time_max: int | None = None
+        self._error: RecordingError | None = None
         self._stop = threading.Event()
         self._wake = threading.Event()
-        self._schema_ids: Dict[str, int] = {}
-        self._channel_topics: List[_Topic] = []
+        self._schema_ids: dict[str, int] = {}
+        self._channel_topics: list[_Topic] = []
         try:
             self._writer = Writer(
                 self._sink, chunk_size=int(chunk_size_bytes), compression=CompressionType.ZSTD,
@@ -538,7 +539,7 @@ class McapRecorder:
         return self._sink.position
 
     @property
-    def error(self) -> Optional[RecordingError]:
+    def error(self) -> RecordingError | None:
         """Why recording stopped early, or ``None``."""
         return self._error
 
@@ -632,7 +633,7 @@ class McapRecorder:
             self._discard_queue()  # writes that raced with the final drain or a failure
         atexit.unregister(self.close)
 
-    def __enter__(self) -> "McapRecorder":
+    def __enter__(self) -> McapRecorder:
         return self
 
     def __exit__(self, exc_type, exc, traceback) -> None:
@@ -827,7 +828,7 @@ class McapRecorder:
                 pass
 
 
-def _string_dict(data: Mapping[str, str], what: str) -> Dict[str, str]:
+def _string_dict(data: Mapping[str, str], what: str) -> dict[str, str]:
     result = dict(data)
     for key, value in result.items():
         if not isinstance(key, str) or not isinstance(value, str):

@@ -47,9 +47,9 @@ def _node_time(log_time: int) -> int:
 
 def read_run(path: str | Path) -> RecordedRun:
     """Read the parameters, inputs and tip deflections of a recording (tolerates a cut tail)."""
+    from geometry_msgs.msg import Vector3Stamped
     from rcl_interfaces.msg import ParameterEvent
     from std_msgs.msg import String
-    from geometry_msgs.msg import Vector3Stamped
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     run = RecordedRun()

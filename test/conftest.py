@@ -1,11 +1,12 @@
 """Shared test set-up. Every ROS test runs in its own domain, with localhost discovery only."""
-import itertools
 import os
 import threading
 import time
 
 import pytest
 from hypothesis import settings
+
+from ftrm_ros.testing import MAX_DOMAIN_ID, reserve_domain_id  # noqa: F401 - MAX_DOMAIN_ID for tests
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
@@ -15,12 +16,10 @@ settings.register_profile("ci", derandomize=True, print_blob=True)
 if os.environ.get("CI"):
     settings.load_profile("ci")
 
-# Domain ids 1..200, spread by process id so that two test runs on one machine rarely meet.
-_domain_ids = itertools.count()
-
-
-def next_domain_id() -> int:
-    return 1 + (os.getpid() * 37 + next(_domain_ids)) % 200
+# Domain ids 1..101 (above 101 a domain's DDS ports can fall in the kernel's ephemeral range),
+# each reserved for this process's lifetime with a lock file, so that concurrent test runs and
+# bench scripts on one machine never share a domain: ``ftrm_ros.testing.reserve_domain_id``.
+next_domain_id = reserve_domain_id
 
 
 class RosHarness:

@@ -52,7 +52,7 @@ Parameter names in errors are dotted as in the ROS parameters: ``motion.v_max``,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np

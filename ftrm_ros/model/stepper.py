@@ -363,7 +363,7 @@ class ModalStepper:
         # p^j as powers of the rounded pole (not e^{μ j dt}): the scan then follows the same
         # per-step rotation as ``step`` and the per-mode filter, instead of drifting from them by
         # ~ε_mach·ω·dt per step (which would be closer to the exact solution, but not to ``step``).
-        powers = np.ones((block, m := modes.size), dtype=complex)
+        powers = np.ones((block, modes.size), dtype=complex)
         powers[1:] = pole
         rotation = np.cumprod(powers, axis=0)  # p^j (B, m)
         inverse = 1.0 / rotation  # p^{−j}
