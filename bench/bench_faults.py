@@ -1,6 +1,6 @@
 """Timing under faults and hostile input: the speed targets of the reliability tests, measured.
 
-The tests (``test/test_reliability.py``, ``test/test_fuzz_inputs.py``) check these scenarios for
+The tests (``test/system/test_reliability.py``, ``test/ros/test_fuzz_inputs.py``) check these scenarios for
 function only (nothing crashes, every message is counted, files are complete, errors are clear,
 recovery happens); how fast the node stays while they happen is measured here, against the
 installed ``sim`` executable as a subprocess, each scenario in a private ROS domain with localhost

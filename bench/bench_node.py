@@ -23,12 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ftrm_ros.testing import sim_executable
+
 CLK_TCK = os.sysconf("SC_CLK_TCK")
-
-
-def sim_executable() -> str:
-    from ament_index_python.packages import get_package_prefix
-    return str(Path(get_package_prefix("ftrm_ros")) / "lib" / "ftrm_ros" / "sim")
 
 
 def cpu_seconds(pid: int) -> float:

@@ -5,7 +5,7 @@ subscriber in the same process counts ``/tip/deflection`` and ``/stability/margi
 of ``--seconds`` of wall time after 1 s of warm-up. Reported: messages received per wall second
 against the configured rates, and the real-time factor seen by the subscriber (simulation time
 spanned by the stamps over the wall time spanned by their arrivals). The functional counterpart
-(rates on the simulation clock, no timing) is test/test_node.py::test_rates_on_the_simulation_clock.
+(rates on the simulation clock, no timing) is test/ros/test_node.py::test_rates_on_the_simulation_clock.
 
     .venv/bin/python bench/bench_node_rates.py [--rate 200] [--seconds 10] [--json out.json] [--check]
 

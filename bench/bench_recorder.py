@@ -22,7 +22,7 @@ messages/s, payload MB/s (CDR bytes) and file MB/s (zstd-compressed MCAP):
   readable message and the kill (target: below the flush period + ``SIGKILL_LOSS_MARGIN_S``) and the
   number of messages that survived (target: more than ``SIGKILL_MIN_MESSAGES``).
 
-The tests check these behaviours functionally (test/test_recording.py: write() returns while the
+The tests check these behaviours functionally (test/unit/test_recording.py: write() returns while the
 disk is stalled; every message counted as written survives SIGKILL); the speed targets are here.
 ``--check`` exits with status 1 when a target is missed; ``--targets-only`` skips the throughput
 and paced parts.

@@ -1,7 +1,7 @@
 """Wall-clock targets of the command-line tools (replay, figures), measured on this machine.
 
-The tests check what these tools do (test/test_replay.py: bytes, order, stamps and the generated
-/clock; test/test_figures.py: the numbers in the figures); how fast and how punctually they do it
+The tests check what these tools do (test/system/test_replay.py: bytes, order, stamps and the generated
+/clock; test/system/test_figures.py: the numbers in the figures); how fast and how punctually they do it
 is measured here, because wall-clock figures depend on the machine and its load:
 
 - replay pacing, rate 1: a real 1 s recording of the default scenario (100 Hz streams) replayed
@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -38,7 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ftrm_ros.testing import LineReader, reserve_domain_id
+from ftrm_ros.testing import LineReader, executable, reserve_domain_id
+from ftrm_ros.testing import child_env as env_for
 
 TYPICAL_S = 0.020
 TYPICAL_RATE2_S = 0.015
@@ -50,15 +50,6 @@ FIGURE_STARTUP_S = 15.0
 SYNTH_TIP_MS = [0, 100, 150, 400, 410, 420, 700, 1000]  # uneven gaps: 100, 50, 250, 10, 10, 280, 300 ms
 
 _DOMAIN_held = []
-
-
-def executable(name: str) -> Path:
-    from ament_index_python.packages import get_package_prefix
-    return Path(get_package_prefix("ftrm_ros")) / "lib" / "ftrm_ros" / name
-
-
-def env_for(domain_id: int) -> dict:
-    return dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
 
 
 def msg_class(type_name: str):
@@ -119,7 +110,7 @@ class Probe:
 
 
 def write_synthetic(path: Path) -> Path:
-    """Tip deflection at the uneven SYNTH_TIP_MS log times (as test/test_replay.py writes it)."""
+    """Tip deflection at the uneven SYNTH_TIP_MS log times (as test/system/test_replay.py writes it)."""
     from geometry_msgs.msg import Vector3Stamped
     from rclpy.qos import QoSProfile
 

@@ -39,7 +39,7 @@ Run from the repository root (each bench process uses its own domain id)::
     .venv/bin/python bench/flood.py --huge-trajectory 1000000 --json flood.json
 
 The run itself (``run_flood``, the probe, the publisher processes) lives in ``ftrm_ros.testing``,
-which ``test/test_reliability.py`` also uses for a short flood with functional checks only;
+which ``test/system/test_reliability.py`` also uses for a short flood with functional checks only;
 the rate and memory targets are checked here, with ``--check``.
 """
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Test utilities shipped with the package: the `sim` executable as a subprocess, seen from outside.
 
-Used by the tests (``test/test_reliability.py``, ``test/test_fuzz_inputs.py``) and by the bench
+Used by the tests (``test/system/test_reliability.py``, ``test/ros/test_fuzz_inputs.py``) and by the bench
 scripts (``bench/flood.py``, ``bench/soak.py``, ``bench/bench_faults.py``); nothing here asserts
 or measures a target, the callers do. Importing this module imports no ROS package: rclpy, the
 message types, ``ament_index_python`` and ``mcap`` are imported inside the functions that need them.
@@ -86,10 +86,16 @@ def reserve_domain_id() -> int:
     raise RuntimeError(f"all ROS domain ids 1..{MAX_DOMAIN_ID} are held (lock files in {DOMAIN_LOCK_DIR})")
 
 
-def sim_executable() -> Path:
-    """The installed ``sim`` executable (``get_package_prefix("ftrm_ros")/lib/ftrm_ros/sim``)."""
+def executable(name: str) -> Path:
+    """An installed executable of the package, found as ``ros2 run ftrm_ros NAME`` finds it:
+    ``get_package_prefix("ftrm_ros")/lib/ftrm_ros/NAME``."""
     from ament_index_python.packages import get_package_prefix
-    return Path(get_package_prefix("ftrm_ros")) / "lib" / "ftrm_ros" / "sim"
+    return Path(get_package_prefix("ftrm_ros")) / "lib" / "ftrm_ros" / name
+
+
+def sim_executable() -> Path:
+    """The installed ``sim`` executable."""
+    return executable("sim")
 
 
 def sim_command(*params: str, executor: str = "single") -> list:
@@ -100,10 +106,11 @@ def sim_command(*params: str, executor: str = "single") -> list:
     return cmd
 
 
-def child_env(domain_id: int) -> dict:
-    """This process's environment with ``ROS_DOMAIN_ID`` = ``domain_id`` and localhost discovery."""
+def child_env(domain_id: int | None = None) -> dict:
+    """This process's environment with ``ROS_DOMAIN_ID`` = ``domain_id`` (a newly reserved one when
+    None) and localhost discovery."""
     env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["ROS_DOMAIN_ID"] = str(reserve_domain_id() if domain_id is None else domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.setdefault("PYTHONUNBUFFERED", "1")
     return env

@@ -2,6 +2,7 @@
 import os
 import threading
 import time
+from pathlib import Path
 
 import pytest
 from hypothesis import settings
@@ -99,3 +100,12 @@ def ros():
     harness = RosHarness()
     yield harness
     harness.close()
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark every test by the folder it lives in (``unit``, ``ros``, ``system``): ``-m unit`` runs
+    the ROS-free tests alone, ``-m "not system"`` skips the ones that start executables."""
+    for item in items:
+        folder = Path(str(item.fspath)).parent.name
+        if folder in ("unit", "ros", "system"):
+            item.add_marker(getattr(pytest.mark, folder))

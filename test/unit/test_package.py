@@ -48,7 +48,7 @@ def test_params_file_holds_exactly_the_declared_defaults():
 
 def test_readme_documents_every_parameter_and_topic():
     from ftrm_ros.parameters import SPECS
-    readme = (Path(__file__).parent.parent / "README.md").read_text()
+    readme = (Path(__file__).parents[2] / "README.md").read_text()
     for spec in SPECS:
         assert f"`{spec.name}`" in readme, spec.name
     for topic in ("tip/deflection", "tip/position", "joint_states", "modes", "stability/margins", "/diagnostics",

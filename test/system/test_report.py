@@ -11,12 +11,9 @@ import math
 import os
 import re
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
-from ament_index_python.packages import get_package_prefix
-from conftest import next_domain_id
 from mcap.reader import make_reader
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
@@ -25,19 +22,10 @@ from ftrm_ros.model.closed_form import mode_response
 from ftrm_ros.model.modes import build_modal_model
 from ftrm_ros.model.params import BeamParams, ModelParams
 from ftrm_ros.model.simulate import InitialConditions
+from ftrm_ros.testing import child_env as env
+from ftrm_ros.testing import executable
 
 DURATION_S = 12.0  # spectral resolution 1/12 Hz at 100 Hz samples
-
-
-def executable(name):
-    return Path(get_package_prefix("ftrm_ros")) / "lib" / "ftrm_ros" / name
-
-
-def env():
-    e = dict(os.environ)
-    e["ROS_DOMAIN_ID"] = str(next_domain_id())
-    e["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    return e
 
 
 def decoded(path, topic):

@@ -81,7 +81,8 @@ def test_resim_detects_a_different_model(tmp_path):
     """The check can fail: a tampered parameter set gives a different run."""
     import subprocess
 
-    from test_node_process import run_env, sim_executable
+    from ftrm_ros.testing import child_env as run_env
+    from ftrm_ros.testing import sim_executable
     path = tmp_path / "run.mcap"
     subprocess.run([str(sim_executable()), "--ros-args", "-p", "sim.duration:=0.5", "-p", "sim.realtime_factor:=0.0",
                     "-p", f"record.path:={path}"], env=run_env(), check=True, capture_output=True, timeout=60)
@@ -104,9 +105,9 @@ def test_resim_detects_a_different_model(tmp_path):
 def test_truncated_and_foreign_files(tmp_path, capsys):
     import subprocess
 
-    from test_node_process import run_env, sim_executable
-
     from ftrm_ros.resim import resimulate_and_report
+    from ftrm_ros.testing import child_env as run_env
+    from ftrm_ros.testing import sim_executable
     path = tmp_path / "run.mcap"
     subprocess.run([str(sim_executable()), "--ros-args", "-p", "sim.duration:=3.0", "-p", "sim.realtime_factor:=0.0",
                     "-p", f"record.path:={path}"], env=run_env(), check=True, capture_output=True, timeout=60)

@@ -12,10 +12,11 @@ import threading
 
 import numpy as np
 import pytest
-from ament_index_python.packages import get_package_prefix
 from conftest import call_service, next_domain_id
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from ftrm_ros.testing import child_env, sim_executable
 
 TIMEOUT = 30.0
 DT_NS = 1_000_000  # sim.dt default, 1 ms
@@ -63,25 +64,13 @@ def pause(ros, probe, sim, paused: bool):
     ros.wait_for(lambda: sim.paused == paused, TIMEOUT, what=f"paused == {paused}")
 
 
-def sim_executable():
-    return f"{get_package_prefix('ftrm_ros')}/lib/ftrm_ros/sim"
-
-
-def sim_env(domain_id: int) -> dict:
-    import os
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    return env
-
-
 class SimProcess:
     """The installed `sim` executable in the harness's domain; output goes to files (no pipe to fill)."""
 
     def __init__(self, ros, tmp_path, args):
         self.out_path, self.err_path = tmp_path / "stdout.txt", tmp_path / "stderr.txt"
         with open(self.out_path, "w") as out, open(self.err_path, "w") as err:
-            self.proc = subprocess.Popen([sim_executable(), *args], env=sim_env(ros.domain_id),
+            self.proc = subprocess.Popen([sim_executable(), *args], env=child_env(ros.domain_id),
                                          stdout=out, stderr=err, text=True)
 
     def alive(self) -> bool:
@@ -215,7 +204,7 @@ def test_duration_in_real_time_stops_by_itself_at_the_duration(tmp_path, rtf):
     proc = subprocess.run([sim_executable(), "--ros-args", "-p", "sim.duration:=0.5",
                            "-p", f"sim.realtime_factor:={rtf}", "-p", "sim.publish_rate:=200.0",
                            "-p", f"record.path:={path}"],
-                          env=sim_env(next_domain_id()), capture_output=True, text=True, timeout=60)
+                          env=child_env(next_domain_id()), capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert "simulated 0.500 s (500 steps" in proc.stdout, proc.stdout
     stamps = [ns for ns, _ in read_run(path).tip]

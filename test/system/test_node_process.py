@@ -1,5 +1,4 @@
 """The installed `sim` executable as a separate process, found the way `ros2 run` finds it."""
-import os
 import re
 import signal
 import subprocess
@@ -7,9 +6,10 @@ import threading
 from pathlib import Path
 
 import pytest
-from ament_index_python.packages import get_package_prefix
-from conftest import next_domain_id
 from mcap.reader import SeekingReader
+
+from ftrm_ros.testing import child_env as run_env
+from ftrm_ros.testing import sim_executable
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 DT_NS = 1_000_000  # sim.dt default
@@ -18,18 +18,6 @@ STREAMS = ("/tip/deflection", "/tip/position", "/joint_states", "/modes")
 #: Every topic the node declares in its recording (node.py ``_register_recording``).
 RECORDED_TOPICS = {*STREAMS, "/stability/margins", "/diagnostics", "/beam/marker", "/clock",
                    "/stage/setpoint", "/stage/trajectory", "/parameter_events", "/ftrm_sim/events"}
-
-
-def sim_executable() -> Path:
-    """`ros2 run ftrm_ros sim` resolves <prefix of ftrm_ros in the ament index>/lib/ftrm_ros/sim."""
-    return Path(get_package_prefix("ftrm_ros")) / "lib" / "ftrm_ros" / "sim"
-
-
-def run_env(domain_id=None):
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(next_domain_id() if domain_id is None else domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    return env
 
 
 def simulated_steps(stdout: str) -> int:

@@ -12,15 +12,12 @@ import importlib
 import io
 import json
 import math
-import os
 import subprocess
 import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
-from ament_index_python.packages import get_package_prefix
-from conftest import next_domain_id
 from mcap.reader import make_reader
 from scipy.optimize import brentq
 
@@ -28,6 +25,8 @@ from ftrm_ros.model.closed_form import mode_response
 from ftrm_ros.model.modes import build_modal_model
 from ftrm_ros.model.params import BeamParams, ModelParams
 from ftrm_ros.model.simulate import InitialConditions
+from ftrm_ros.testing import child_env as env_for
+from ftrm_ros.testing import executable
 
 SIM_DURATION_S = 3.0  # 1000 Hz streams: 3 /diagnostics, 90 /beam/marker, 3000 /tip/deflection
 
@@ -35,17 +34,6 @@ SIM_DURATION_S = 3.0  # 1000 Hz streams: 3 /diagnostics, 90 /beam/marker, 3000 /
 # --------------------------------------------------------------------------------------------
 # Helpers (test_damaged_bags.py uses them too)
 # --------------------------------------------------------------------------------------------
-
-def executable(name):
-    return Path(get_package_prefix("ftrm_ros")) / "lib" / "ftrm_ros" / name
-
-
-def env_for(domain_id=None):
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(next_domain_id() if domain_id is None else domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    return env
-
 
 def run(name, *args, timeout=120, domain_id=None, cwd=None):
     return subprocess.run([str(executable(name)), *map(str, args)], env=env_for(domain_id), cwd=cwd,

@@ -12,34 +12,22 @@ import os
 import signal
 import subprocess
 import threading
-from pathlib import Path
 
 import pytest
-from ament_index_python.packages import get_package_prefix
 from conftest import next_domain_id
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ftrm_ros.testing import LineReader
+from ftrm_ros.testing import LineReader, executable
+from ftrm_ros.testing import child_env as env_for
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                       history=HistoryPolicy.KEEP_LAST)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      history=HistoryPolicy.KEEP_LAST)
 SYNTH_TIP_MS = [0, 100, 150, 400, 410, 420, 700, 1000]  # uneven gaps: 100, 50, 250, 10, 10, 280, 300 ms
-
-
-def executable(name):
-    return Path(get_package_prefix("ftrm_ros")) / "lib" / "ftrm_ros" / name
-
-
-def env_for(domain_id):
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    return env
 
 
 def replay(domain_id, *args, timeout=60):
