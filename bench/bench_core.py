@@ -68,7 +68,7 @@ from ftrm_ros.model.params import BeamParams, Damping, ModelParams  # noqa: E402
 from ftrm_ros.model.simulate import InitialConditions, simulate, time_grid  # noqa: E402
 from ftrm_ros.model.stepper import ModalStepper  # noqa: E402
 
-# The paper case (PHYSICS.md "The system").
+# The paper case (docs/model.md "The system").
 ACCELERATION = 0.1        # m/s²
 AMPLITUDE = 1e-3          # γ [m]
 FREQUENCY = 15.0          # ε [rad/s]
@@ -627,7 +627,7 @@ def print_report(result: dict) -> None:
               f"{ok(s['rss_peak_bytes'] <= TARGET_SWEEP_BYTES)}")
         print(f"    largest peak |w(L)| {s['peak_max_m']:.4g} m at ε = {s['peak_max_at'][0]:.4g} rad/s, "
               f"γ = {s['peak_max_at'][1] * 1e3:.3g} mm; {s['cases_over_5pct_L']} cases exceed 5 % of L "
-              "(edge of linear theory, PHYSICS.md item 6)")
+              "(edge of linear theory, docs/model.md item 6)")
         v = s["validation"]
         print(f"    validation vs simulate(), {len(v['cases'])} cases: max |Δw| {v['max_traj_diff_m']:.2e} m "
               f"({v['max_traj_diff_rel']:.1e} of peak), peak/RMS max rel diff {v['max_summary_rel_diff']:.1e}")

@@ -7,7 +7,7 @@ not in the project's venv; run it from a separate one, e.g.
     PYTHONPATH=. /tmp/elastica/bin/python bench/large_deflection_elastica.py --gamma 0.001 0.003  # ~4 min
     .venv/bin/python bench/large_deflection_elastica.py --plot-only     # the PNG, from the CSV
 
-What it does (PHYSICS.md item 6: near resonance the tip reaches 5–12 % of L, the edge of linear
+What it does (docs/model.md item 6: near resonance the tip reaches 5–12 % of L, the edge of linear
 theory). The paper's arm is a Cosserat rod (PyElastica: bending, shear, stretch, finite rotations,
 no small-deflection assumption) clamped to the slider. The slider's motion s(t) = ½at² + γ sin εt
 is imposed in the slider's frame, where it is exactly a uniform inertial load −m_i s̈(t) on every

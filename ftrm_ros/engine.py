@@ -4,7 +4,7 @@ One ``Engine`` holds a validated configuration (``ftrm_ros.parameters``), the mo
 exact stepper and the state: modal tip contributions (η_n, η̇_n), the stage's commanded motion
 (s0, ṡ0) and the step index k (time t = k dt, so long runs never drift).
 
-Stage motion per ``motion.profile`` (PHYSICS.md; s = s0 + γ sin(εt + φ), Eq. 1):
+Stage motion per ``motion.profile`` (docs/model.md; s = s0 + γ sin(εt + φ), Eq. 1):
 
 - ``constant_acceleration``: s̈0 = a (Eq. 18); after ``reset`` the stage starts at rest.
 - ``constant_velocity``: after ``reset`` the stage moves at v; s̈0 = servo(v − ṡ0), i.e. 0 once at

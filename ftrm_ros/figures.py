@@ -5,7 +5,7 @@
 ``summary.json`` with the numbers REPRODUCTION.md quotes. No ROS import, no ROS graph: only the
 physics core (``ftrm_ros.model``), the sweep runner (``ftrm_ros.sweep``) and matplotlib (Agg).
 
-Every figure shows the corrected model (forcing Γ_n, PHYSICS.md, solid lines) and the paper's
+Every figure shows the corrected model (forcing Γ_n, docs/model.md, solid lines) and the paper's
 model as printed (Eq. 16's m_n/ρA, dashed lines) overlaid, unless ``--forcing`` picks one.
 
 What the paper leaves open, and what is used here
@@ -16,7 +16,7 @@ there is no steady state: every run here starts at t = 0 from the paper's initia
 w(L,0) = −1 mm, ẇ(L,0) = 1 mm/s (spread in the first-mode shape) and is shown over
 
 - ``TIME_WINDOW`` = 10 s (dt = 1 ms): 24 periods of mode 1, and long enough to contain the first
-  beat maximum of the ε = 15 rad/s case, at t = π/|ε − ω_1| = 8.3 s (PHYSICS.md item 5).
+  beat maximum of the ε = 15 rad/s case, at t = π/|ε − ω_1| = 8.3 s (docs/model.md item 5).
 
 Two amplitude definitions are used, and every CSV says which:
 
@@ -24,7 +24,7 @@ Two amplitude definitions are used, and every CSV says which:
   history (initial conditions, the drive's static deflection and the disturbance together);
 - ``stationary amplitude`` A_s(ε) = γ ε² |Σ_n p_n / (ω_n² − ε²)|: the exact amplitude of the
   disturbance-frequency part of w(L, t), the particular solution of Eq. 19 done right
-  (PHYSICS.md "Correct equations"), infinite at ε = ω_n for the undamped model.
+  (docs/model.md "Correct equations"), infinite at ε = ω_n for the undamped model.
 
 The allowable amplitude of the corrected resonance bands (Fig. 5) is W* = 10 mm (1.7 % of L).
 """
@@ -463,7 +463,7 @@ def figure7(ctx: Context) -> dict[str, Any]:
 
     The disturbance part is total(ε) − total(ε = 0) of the same drive (superposition), and is
     checked against the disturbance alone from rest: the system is linear, so it cannot depend on
-    a or v at all (PHYSICS.md item 5). The paper's "error" is the relative difference of the
+    a or v at all (docs/model.md item 5). The paper's "error" is the relative difference of the
     window peaks, (A_w − A_w,ideal)/A_w,ideal, which shrinks with a only because A_w,ideal grows.
     """
     plt = _plt()

@@ -13,14 +13,14 @@ each row carrying *all* parameters of its run plus what was measured on it::
 Parameters (``SWEEP_PARAMETERS``; anything not in the grid takes the value of ``fixed`` or the
 paper's default): the disturbance γ sin(εt + φ) (Eq. 1), the stage drive s0 = v t + ½ a t²
 (Eq. 18; a = 0 is the paper's constant-velocity drive), the beam (Section 3's steel strip,
-optionally with a tip mass, PHYSICS.md), the model (modes, forcing convention, damping) and the
-initial tip values (Section 3), spread in the first-mode shape (PHYSICS.md).
+optionally with a tip mass, docs/model.md), the model (modes, forcing convention, damping) and the
+initial tip values (Section 3), spread in the first-mode shape (docs/model.md).
 
 Measured columns (``METRIC_COLUMNS``), all on w(L, t), the tip deflection relative to the slider
 (Eq. 2), sampled every ``dt`` on 0 ≤ t ≤ duration:
 
 - ``peak``: max |w(L, t)| [m]; ``peak_fraction_of_length``: peak / L; ``large_deflection``: peak
-  above ``LARGE_DEFLECTION_FRACTION`` (3 %) of L, where linear theory is at its edge (PHYSICS.md 6);
+  above ``LARGE_DEFLECTION_FRACTION`` (3 %) of L, where linear theory is at its edge (docs/model.md 6);
 - ``rms``: √(mean w(L, t)²) [m];
 - ``settled_peak``: max |w(L, t)| for t ≥ ``settle_time`` (default duration/2) [m], and
   ``settled_amplitude``: half the peak-to-peak of w(L, t) there [m] (the vibration about the
@@ -29,7 +29,7 @@ Measured columns (``METRIC_COLUMNS``), all on w(L, t), the tip deflection relati
 - ``static_deflection``: Σ −p_n a/ω_n² of the model [m];
 - ``omega_1`` [rad/s]; ``stationary_amplitude_1`` W_1 [m]; ``band_half_width_1`` σ*_1 and
   ``margin_1`` [rad/s] of the amplitude criterion for the allowable amplitude W*
-  (``allowable_amplitude``, PHYSICS.md item 4); ``margin_paper_eq30_1``: the paper's Eq. 30 margin;
+  (``allowable_amplitude``, docs/model.md item 4); ``margin_paper_eq30_1``: the paper's Eq. 30 margin;
   ``min_margin`` and ``min_margin_mode`` (1-based): the worst mode of the amplitude criterion;
 - ``error``: empty, or why the row could not run (e.g. ``forcing="paper"`` with a tip mass, or a
   dt too coarse for ε); its metrics are then NaN.

@@ -1,1 +1,1 @@
-"""The ROS-free physics core of ftrm_ros (numpy/scipy only). See PHYSICS.md and the paper."""
+"""The ROS-free physics core of ftrm_ros (numpy/scipy only). See docs/model.md and the paper."""

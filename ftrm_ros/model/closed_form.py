@@ -1,4 +1,4 @@
-"""Closed-form modal responses: Eq. 20 done right (PHYSICS.md "Correct equations").
+"""Closed-form modal responses: Eq. 20 done right (docs/model.md "Correct equations").
 
 For one mode, η̈ + 2ζωη̇ + ω²η = −p (a − γε² sin(εt + φ)) with η(0) = η0, η̇(0) = η̇0. Undamped:
 

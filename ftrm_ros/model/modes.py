@@ -1,6 +1,6 @@
 """Clamped-free modes of the FTRM arm, with an optional tip mass, evaluated stably.
 
-PHYSICS.md "Correct equations". With w(x,t) = Σ φ_n(x) q_n(t) every mode obeys
+docs/model.md "Correct equations". With w(x,t) = Σ φ_n(x) q_n(t) every mode obeys
 
     q̈_n + 2ζ_n ω_n q̇_n + ω_n² q_n = −Γ_n s̈(t),     Γ_n = L_n / M_n,
 
@@ -53,7 +53,7 @@ def frequency_function(lam: np.ndarray | float, mass_ratio: float = 0.0, inertia
     """e^{−λ}/2 · det of the tip boundary conditions, zero at the wavenumbers λ = βL.
 
     The determinant is 2[(1 + cos λ cosh λ) + μλ(cos λ sinh λ − sin λ cosh λ)
-    − jλ³(sin λ cosh λ + cos λ sinh λ) + μjλ⁴(1 − cos λ cosh λ)] (PHYSICS.md's tip-mass equation,
+    − jλ³(sin λ cosh λ + cos λ sinh λ) + μjλ⁴(1 − cos λ cosh λ)] (docs/model.md's tip-mass equation,
     plus the rotary inertia terms); scaled by e^{−λ}/2 it is O(1) for all λ and so root-finds
     cleanly for high modes.
     """

@@ -7,7 +7,7 @@ The slider of the ball-screw stage moves with
 where s0 is the commanded motion and the harmonic term the drive's disturbance. The paper's
 commanded motions are constant acceleration, s0 = ½at² (Eq. 18), and constant velocity,
 s0 = vt; Section 2.1 proposes a Fourier series for a general disturbance. The beam only feels
-s̈(t) (PHYSICS.md: ρA w_tt + EI w_xxxx = −ρA s̈), so every object here returns position,
+s̈(t) (docs/model.md: ρA w_tt + EI w_xxxx = −ρA s̈), so every object here returns position,
 velocity *and* acceleration.
 
 Common interface (``MotionProfile``)

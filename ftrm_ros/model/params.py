@@ -1,4 +1,4 @@
-"""Validated physical parameters of the FTRM (PHYSICS.md "The system"). SI units throughout."""
+"""Validated physical parameters of the FTRM (docs/model.md "The system"). SI units throughout."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -7,7 +7,7 @@ import numpy as np
 
 from .errors import ParameterError, check_choice, check_int, check_real
 
-#: The modal forcing conventions (PHYSICS.md "What is wrong in the paper", item 1).
+#: The modal forcing conventions (docs/model.md "What is wrong in the paper", item 1).
 FORCING_CONVENTIONS = ("corrected", "paper")
 #: Largest number of modes the core computes (the stable shapes hold well past this).
 MAX_MODES = 40
@@ -19,7 +19,7 @@ class BeamParams:
 
     Defaults are the paper's (Section 3): L = 575 mm, b = 28 mm, h = 1 mm, E = 197 GPa,
     ρ = 7850 kg/m³. The tip mass M_t and its rotary inertia J_t (about the neutral axis, at x = L)
-    are absent from the paper's equations; PHYSICS.md gives the frequency equation with them.
+    are absent from the paper's equations; docs/model.md gives the frequency equation with them.
     """
 
     length: float = 0.575

@@ -18,7 +18,7 @@ from .params import BeamParams, ModelParams
 from .stability import LARGE_DEFLECTION_FRACTION
 from .stepper import ModalStepper
 
-#: How the paper's tip-only initial values are spread over the beam (PHYSICS.md).
+#: How the paper's tip-only initial values are spread over the beam (docs/model.md).
 INITIAL_SHAPES = ("first_mode", "static_load", "tip_load")
 
 
@@ -87,7 +87,7 @@ class Trajectory:
 
     @property
     def large_deflection(self) -> bool:
-        """True when |w(L)| ever exceeds 3 % of L: past linear beam theory (PHYSICS.md item 6)."""
+        """True when |w(L)| ever exceeds 3 % of L: past linear beam theory (docs/model.md item 6)."""
         return bool(np.abs(self.tip_deflection).max() > LARGE_DEFLECTION_FRACTION * self.model.beam.length)
 
     def shape(self, x: np.ndarray) -> np.ndarray:
@@ -136,7 +136,7 @@ def simulate(motion: StageMotion, duration: float, dt: float = 1e-3, beam: BeamP
                            motion.harmonics)
     t = time_grid(duration, stepper.dt)
     # s̈0 just after each grid point starts a step, just before it ends one (exact across jumps
-    # of a trapezoidal move that fall on the grid; PHYSICS.md "Numerics").
+    # of a trapezoidal move that fall on the grid; docs/model.md "Numerics").
     _, _, acc_start = motion.profile.evaluate(t, "right")
     _, _, acc_end = motion.profile.evaluate(t, "left")
     eta, eta_dot = stepper.run(initial.modal_state(modal_model), t, acc_start, profile_acc_end=acc_end)

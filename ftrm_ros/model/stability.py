@@ -1,10 +1,10 @@
-"""Per-mode stability margins of the disturbance (PHYSICS.md "What is wrong in the paper", item 4).
+"""Per-mode stability margins of the disturbance (docs/model.md "What is wrong in the paper", item 4).
 
 Two criteria, both per mode n and per disturbance harmonic (γ, ε):
 
 ``amplitude`` (default, physically sound): the stationary disturbance-induced tip amplitude
     W_n = |p_n| γ ε² / √((ω_n² − ε²)² + (2ζ_n ω_n ε)²)
-exceeds an allowable amplitude W* inside a resonance band [ε_lo, ε_hi] around ω_n. PHYSICS.md
+exceeds an allowable amplitude W* inside a resonance band [ε_lo, ε_hi] around ω_n. docs/model.md
 gives its small-detuning half-width σ*_n ≈ √((|p_n| ω_n γ / (2W*))² − (ζ_n ω_n)²) (no band where
 that is imaginary) and margin_n = |ε − ω_n| − σ*_n. That approximation needs σ*_n ≪ ω_n; at the
 paper's own numbers (γ = W* = 1 mm) σ*_1 = 12 rad/s against ω_1 = 15.4 rad/s, and it would put
@@ -14,7 +14,7 @@ exactly instead: W_n(ε) = W* is a quadratic in E = ε²,
 whose roots bound the band (above |p_n|γ ≥ W* the band has no upper edge: high-frequency shaking
 moves mode n by |p_n|γ). The margin is the signed distance to the nearest edge [rad/s]: positive
 outside, negative inside, and |ε − ω_n| where there is no band. For a narrow band it equals
-PHYSICS.md's |ε − ω_n| − σ*_n to first order; ``half_width`` reports (ε_hi − ε_lo)/2.
+docs/model.md's |ε − ω_n| − σ*_n to first order; ``half_width`` reports (ε_hi − ε_lo)/2.
 
 ``paper_eq30`` (the paper's Eq. 30 as printed, in SI with ω_n the natural frequency):
     σ_n = ±¼ (m_n/ρA) |ω_n| γ,  m_n/ρA = ∫φ_n^paper dx = 2/β_n [m],
@@ -67,7 +67,7 @@ class ModeMargins:
 
 
 def band_half_width(model: ModalModel, amplitude: float, tolerance: float) -> np.ndarray:
-    """PHYSICS.md's small-detuning σ*_n of the ``amplitude`` criterion [rad/s] (narrow bands only)."""
+    """docs/model.md's small-detuning σ*_n of the ``amplitude`` criterion [rad/s] (narrow bands only)."""
     p = np.abs(model.tip_participation)
     raw = (p * model.omega * amplitude / (2.0 * tolerance)) ** 2 - (model.zeta * model.omega) ** 2
     return np.sqrt(np.maximum(raw, 0.0))
@@ -152,5 +152,5 @@ def margins(model: ModalModel, harmonics, criterion: str = "amplitude", toleranc
 
 
 def is_large_deflection(tip_deflection: float, length: float) -> bool:
-    """True when |w(L)| exceeds LARGE_DEFLECTION_FRACTION of L (PHYSICS.md item 6)."""
+    """True when |w(L)| exceeds LARGE_DEFLECTION_FRACTION of L (docs/model.md item 6)."""
     return abs(tip_deflection) > LARGE_DEFLECTION_FRACTION * length

@@ -1,4 +1,4 @@
-"""Exact discrete-time integration of the modal equations (PHYSICS.md "Numerics that fit").
+"""Exact discrete-time integration of the modal equations (docs/model.md "Numerics that fit").
 
 Each mode's tip contribution η_n obeys the LTI equation η̈ + 2ζωη̇ + ω²η = −p s̈(t). With the
 state x = (η, η̇) and the stage acceleration split as s̈ = s̈0 + Σ_j s̈_j (the profile plus the
@@ -10,7 +10,7 @@ harmonic disturbance terms s̈_j = −γ_j ε_j² sin(ε_j t + φ_j), Eq. 1), on
 H_j is the exact response over the step to the harmonic, obtained by appending the harmonic's
 own oscillator (θ̇ = ε) to the state and taking one matrix exponential. So the step is exact to
 rounding for any piecewise-linear profile plus any set of harmonics, unconditionally stable for
-every ω dt, and has no CFL-type limit (PHYSICS.md). All gains come from one ``expm`` per mode and
+every ω dt, and has no CFL-type limit (docs/model.md). All gains come from one ``expm`` per mode and
 harmonic, computed once per (ω_n, ζ_n, p_n, ε_j, dt).
 
 Two paths give the same numbers: ``ModalStepper.step`` (one step, the real-time node) and

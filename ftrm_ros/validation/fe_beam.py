@@ -1,4 +1,4 @@
-"""Finite-element oracle for the translating cantilever (see /work/shared/PHYSICS.md, "The system").
+"""Finite-element oracle for the translating cantilever (docs/model.md, "The system").
 
 A uniform Euler–Bernoulli cantilever of length L is clamped at x = 0 to a slider that translates
 transversely with s(t). With w(x, t) the deflection relative to the slider, the equation is
@@ -104,7 +104,7 @@ def assemble(
         youngs_modulus: E [Pa].
         density: ρ [kg/m³].
         n_elements: number N ≥ 1 of equal elements.
-        tip_mass: point mass M_t at x = L [kg] (end effector; PHYSICS.md, tip mass).
+        tip_mass: point mass M_t at x = L [kg] (end effector; docs/model.md, tip mass).
         tip_rotary_inertia: rotary inertia J_t of the tip mass about its centre [kg·m²].
     """
     positive = {"length": length, "width": width, "thickness": thickness,
@@ -187,7 +187,7 @@ def natural_frequencies(model: FEModel, n: int) -> np.ndarray:
 def tip_participation(model: FEModel, n: int) -> np.ndarray:
     """Dimensionless tip participation p_k = φ_k(L) (φ_kᵀ r)/(φ_kᵀ M φ_k) of the first n modes.
 
-    The FE counterpart of p_n = Γ_n φ_n(L) in PHYSICS.md: mode k contributes η_k with
+    The FE counterpart of p_n = Γ_n φ_n(L) in docs/model.md: mode k contributes η_k with
     η̈_k + ω_k² η_k = −p_k s̈ to the tip deflection. Independent of the shape normalisation.
     """
     _, shapes = mode_shapes(model, n)
@@ -238,7 +238,7 @@ def simulate_response(
         t: uniformly spaced times [s] starting at 0, at which the response is returned.
         base_acceleration: s̈(t) [m/s²] of the slider, called once on the whole integration grid.
         tip_deflection0, tip_velocity0: w(L, 0) [m] and ẇ(L, 0) [m/s]. The initial deflection and
-            velocity fields are the FE first mode shape scaled to these tip values (PHYSICS.md,
+            velocity fields are the FE first mode shape scaled to these tip values (docs/model.md,
             "Initial conditions": tip values distributed in the first-mode shape).
         rayleigh: (α [1/s], β [s]) with C = α M + β K; modal damping ratio ζ_k = α/(2ω_k) + β ω_k/2.
         substeps: integrate with step (t[1] − t[0])/substeps and return every substeps-th state.

@@ -398,7 +398,7 @@ def test_engine_refuses_a_live_value_the_running_dt_cannot_resolve():
 
 def servo_spectral_radius(x: float) -> float:
     """Spectral radius of the stage servo's step map for ω_s dt = x: error e and velocity v under
-    s̈ = −ω_s² e − 2ω_s v held over a step (the engine's law, PHYSICS.md), in units dt = 1."""
+    s̈ = −ω_s² e − 2ω_s v held over a step (the engine's law, docs/model.md), in units dt = 1."""
     m = np.array([[1.0 - 0.5 * x * x, 1.0 - x], [-x * x, 1.0 - 2.0 * x]])
     return float(max(abs(np.linalg.eigvals(m))))
 

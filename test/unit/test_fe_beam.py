@@ -1,4 +1,4 @@
-"""The finite-element oracle against independent closed forms (PHYSICS.md, "Correct equations").
+"""The finite-element oracle against independent closed forms (docs/model.md, "Correct equations").
 
 Tolerances come from the convergence study in bench/fe_convergence.py: for Hermite cubic
 elements with consistent mass the frequency error is, to leading order, the upper-bound error

@@ -1,4 +1,4 @@
-"""Modes of the clamped-free arm against theory (PHYSICS.md "Correct equations")."""
+"""Modes of the clamped-free arm against theory (docs/model.md "Correct equations")."""
 import numpy as np
 import pytest
 from numpy.polynomial.legendre import leggauss
@@ -30,7 +30,7 @@ def test_high_wavenumbers_approach_asymptote():
 
 @pytest.mark.parametrize("mu", [0.5, 2.0])
 def test_tip_mass_frequency_equation(mu):
-    def textbook(lam):  # PHYSICS.md, unscaled
+    def textbook(lam):  # docs/model.md, unscaled
         return 1 + np.cos(lam) * np.cosh(lam) + mu * lam * (np.cos(lam) * np.sinh(lam) - np.sin(lam) * np.cosh(lam))
     grid = np.linspace(0.01, 12.0, 5000)
     vals = textbook(grid)
@@ -113,10 +113,10 @@ def test_paper_forcing_off_by_integral_of_printed_shape_squared():
             return np.sin(b * x) - np.sinh(b * x) - k * (np.cos(b * x) - np.cosh(b * x))
         integral_sq = quad(lambda x: printed(x) ** 2, 0, L, epsabs=1e-13, limit=200)[0]
         integral = quad(printed, 0, L, epsabs=1e-13, limit=200)[0]
-        assert integral == pytest.approx(2 / b, rel=1e-9)  # PHYSICS.md: m_i/ρA = 2/β_i
+        assert integral == pytest.approx(2 / b, rel=1e-9)  # docs/model.md: m_i/ρA = 2/β_i
         assert paper.tip_participation[i] / corrected.tip_participation[i] == pytest.approx(integral_sq, rel=1e-9)
     np.testing.assert_allclose(paper.shape_integral_paper, [1.067, 0.554, 0.576, 0.575, 0.575], atol=6e-4)
-    # The paper's static tip comes out 7.4 % too large (PHYSICS.md item 1).
+    # The paper's static tip comes out 7.4 % too large (docs/model.md item 1).
     assert paper.static_tip_deflection(0.1) / corrected.static_tip_deflection(0.1) == pytest.approx(1.074, abs=1e-3)
 
 

@@ -1,4 +1,4 @@
-"""Stability margins against independent numbers (PHYSICS.md item 4)."""
+"""Stability margins against independent numbers (docs/model.md item 4)."""
 import numpy as np
 import pytest
 from scipy.optimize import brentq
@@ -32,7 +32,7 @@ def test_margin_is_the_signed_distance_to_the_exact_band_edges(zeta, gamma):
     lo, hi = exact_edges(m, 0, gamma, tol)
     result = margins(m, [(gamma, m.omega[0], 0.0)], tolerance=tol)
     assert result.half_width[0] == pytest.approx(0.5 * (hi - lo), rel=1e-9)
-    if gamma == 1e-5 and zeta == 0.0:  # narrow band: PHYSICS.md's small-detuning half-width holds
+    if gamma == 1e-5 and zeta == 0.0:  # narrow band: docs/model.md's small-detuning half-width holds
         assert result.half_width[0] == pytest.approx(band_half_width(m, gamma, tol)[0], rel=1e-3)
     for eps, expected in ((0.5 * (lo + hi), -min(0.5 * (hi - lo), 0.5 * (hi - lo))), (hi + 0.3, 0.3),
                           (lo - 0.2, 0.2), (lo + 0.01 * (hi - lo), -0.01 * (hi - lo))):

@@ -112,7 +112,7 @@ def test_stationary_amplitude_matches_simulation():
 
 
 def test_constant_velocity_never_enters():
-    """Galilean invariance: v moves the stage, not the beam (PHYSICS.md)."""
+    """Galilean invariance: v moves the stage, not the beam (docs/model.md)."""
     from ftrm_ros.model.motion import ConstantVelocity
     dist = HarmonicDisturbance(0.001, 5.0)
     slow = simulate(StageMotion(ConstantVelocity(0.01), dist), 5.0)
