@@ -5,11 +5,11 @@ from setuptools import find_packages, setup
 
 PACKAGE = "ftrm_ros"
 EXECUTABLES = {
-    "sim": "ftrm_ros.node:main",
-    "replay": "ftrm_ros.replay:main",
-    "report": "ftrm_ros.report:main",
-    "figures": "ftrm_ros.figures:main",
-    "sweep": "ftrm_ros.sweep:main",
+    "sim": "ftrm_ros.tools.sim:main",
+    "replay": "ftrm_ros.tools.replay:main",
+    "report": "ftrm_ros.tools.report:main",
+    "figures": "ftrm_ros.paper.figures:main",
+    "sweep": "ftrm_ros.tools.sweep:main",
 }
 
 setup(

@@ -36,7 +36,7 @@ def measure(rate: float, seconds: float, domain: int) -> dict:
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray
 
-    from ftrm_ros.node import SimNode
+    from ftrm_ros.ros.node import SimNode
 
     context = Context()
     rclpy.init(context=context, domain_id=domain)

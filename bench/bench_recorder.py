@@ -1,4 +1,4 @@
-"""Write throughput of ftrm_ros.recording.McapRecorder for the simulator's message mix.
+"""Write throughput of ftrm_ros.bag.writer.McapRecorder for the simulator's message mix.
 
 The mix, per simulated millisecond: Vector3Stamped (tip deflection), PointStamped (tip position),
 JointState (slider + 4 modal coordinates), Float64MultiArray (8 modal states); plus a 30 Hz
@@ -50,8 +50,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Float64MultiArray
 from visualization_msgs.msg import Marker
 
-from ftrm_ros import recording
-from ftrm_ros.recording import McapRecorder
+from ftrm_ros.bag import writer as recording
+from ftrm_ros.bag.writer import McapRecorder
 from ftrm_ros.testing import LineReader
 
 TICK_NS = 1_000_000
@@ -230,7 +230,7 @@ SIGKILL_CHILD = """
     from rclpy.qos import QoSProfile
     from geometry_msgs.msg import Vector3Stamped
     from builtin_interfaces.msg import Time
-    from ftrm_ros.recording import McapRecorder
+    from ftrm_ros.bag.writer import McapRecorder
 
     recorder = McapRecorder(sys.argv[1], flush_period_s=float(sys.argv[2]))
     recorder.add_topic("/ftrm/tip_deflection", Vector3Stamped, QoSProfile(depth=10))

@@ -114,7 +114,7 @@ def write_synthetic(path: Path) -> Path:
     from geometry_msgs.msg import Vector3Stamped
     from rclpy.qos import QoSProfile
 
-    from ftrm_ros.recording import McapRecorder
+    from ftrm_ros.bag.writer import McapRecorder
     with McapRecorder(path) as rec:
         rec.add_topic("/tip/deflection", Vector3Stamped, QoSProfile(depth=10))
         for k, ms in enumerate(SYNTH_TIP_MS):
@@ -200,7 +200,7 @@ def sigterm_exit_seconds(path: Path) -> float:
 
 def figures_times(folder: Path) -> tuple[float, float]:
     """(run time reported in summary.json, wall time of the whole process) of `figures` [s]."""
-    script = "import sys; from ftrm_ros.figures import main; sys.exit(main(['--out', sys.argv[1], '--quiet']))"
+    script = "import sys; from ftrm_ros.paper.figures import main; sys.exit(main(['--out', sys.argv[1], '--quiet']))"
     started = time.perf_counter()
     done = subprocess.run([sys.executable, "-c", script, str(folder)], capture_output=True, text=True, timeout=600)
     wall = time.perf_counter() - started

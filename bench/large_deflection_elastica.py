@@ -156,7 +156,7 @@ def plot(csv_path: Path) -> int:
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=100)
     buffer.seek(0)
-    with Image.open(buffer) as image:  # 128-colour palette, as ftrm_ros.figures does
+    with Image.open(buffer) as image:  # 128-colour palette, as ftrm_ros.paper.figures does
         image.convert("RGB").quantize(colors=128).save(out, optimize=True)
     print(f"wrote {out}")
     return 0

@@ -60,16 +60,23 @@ DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "ftrm_ros-domains"
 # processes
 # ---------------------------------------------------------------------------------------------
 
-_held_domains: dict[int, object] = {}
+#: Ids one process holds at most: the oldest is released when a new one is taken. Tests run one
+#: after the other, so an id comes back only after 15 newer ones (the participants of the test
+#: that used it are long gone), and up to six test runs or bench scripts can share the machine.
+MAX_HELD_DOMAINS = 16
+_held_domains: dict[int, object] = {}  # id -> open, locked file, oldest first
 _domain_mutex = threading.Lock()
 
 
 def reserve_domain_id() -> int:
     """A ROS domain id in 1..``MAX_DOMAIN_ID`` that no other live process on this machine holds,
-    reserved for this process's lifetime by an exclusive lock on ``DOMAIN_LOCK_DIR/<id>.lock``
-    (the protocol of the tests' ``conftest.next_domain_id``, so a bench never meets a test run)."""
+    reserved by an exclusive lock on ``DOMAIN_LOCK_DIR/<id>.lock`` until this process has taken
+    ``MAX_HELD_DOMAINS`` newer ones (or exits); the tests' ``conftest.next_domain_id``."""
     DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
     with _domain_mutex:
+        while len(_held_domains) >= MAX_HELD_DOMAINS:
+            oldest = next(iter(_held_domains))
+            _held_domains.pop(oldest).close()  # closing the file releases its lock
         start = random.Random().randrange(MAX_DOMAIN_ID)
         for k in range(MAX_DOMAIN_ID):
             domain = 1 + (start + k) % MAX_DOMAIN_ID
@@ -83,7 +90,8 @@ def reserve_domain_id() -> int:
                 continue
             _held_domains[domain] = handle
             return domain
-    raise RuntimeError(f"all ROS domain ids 1..{MAX_DOMAIN_ID} are held (lock files in {DOMAIN_LOCK_DIR})")
+    raise RuntimeError(f"all ROS domain ids 1..{MAX_DOMAIN_ID} are held by running tests or benches "
+                       f"(lock files in {DOMAIN_LOCK_DIR})")
 
 
 def executable(name: str) -> Path:
@@ -502,7 +510,7 @@ def stream_messages(path: Path):
 def special_floats() -> list[float]:
     """Adversarial numbers for input fields: NaN, ±inf, ±0, subnormals, the smallest normal,
     ±1e300, ±max float, the engine's limits and the next float past them, and a few plain values."""
-    from .engine import MAX_ACCELERATION, MAX_POSITION, MAX_VELOCITY
+    from ftrm_ros.sim.engine import MAX_ACCELERATION, MAX_POSITION, MAX_VELOCITY
     return [math.nan, -math.nan, math.inf, -math.inf, 0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308,
             1e-300, 1e300, -1e300, 1.7976931348623157e308, -1.7976931348623157e308,
             MAX_POSITION, -MAX_POSITION, math.nextafter(MAX_POSITION, math.inf), MAX_VELOCITY,

@@ -35,7 +35,7 @@ from conftest import call_service
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ftrm_ros.engine import (
+from ftrm_ros.sim.engine import (
     MAX_ACCELERATION,
     MAX_POSITION,
     MAX_TRAJECTORY_DURATION,
@@ -252,7 +252,7 @@ def test_make_trajectory_reports_mismatched_lengths_as_input_errors():
 def start_sim(ros, **params):
     from rclpy.parameter import Parameter
 
-    from ftrm_ros.node import SimNode
+    from ftrm_ros.ros.node import SimNode
     return ros.add(SimNode(context=ros.context,
                            parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]))
 
@@ -281,7 +281,7 @@ def test_live_node_survives_hostile_messages_and_warns_with_reasons(ros):
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
     from visualization_msgs.msg import Marker
 
-    from ftrm_ros.node import NODE_NAME
+    from ftrm_ros.ros.node import NODE_NAME
     probe = ros.probe()
     rosout = Sink(probe, Log, "/rosout", reliability=ReliabilityPolicy.RELIABLE)
     streams = {"tip": Sink(probe, Vector3Stamped, "/tip/deflection"),
@@ -372,8 +372,8 @@ def test_oversized_trajectory_is_rejected_with_the_reason(ros, points, reason):
     from rcl_interfaces.srv import GetParameters
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from ftrm_ros.engine import MAX_TRAJECTORY_BYTES
-    from ftrm_ros.node import NODE_NAME
+    from ftrm_ros.ros.node import NODE_NAME
+    from ftrm_ros.sim.engine import MAX_TRAJECTORY_BYTES
     probe = ros.probe()
     rosout = Sink(probe, Log, "/rosout")
     sim = start_sim(ros, **{"motion.profile": "setpoint", "sim.publish_rate": 100.0})

@@ -27,7 +27,7 @@ EXPECTED_TOPICS = {
 
 
 def start_sim(ros, **params):
-    from ftrm_ros.node import SimNode
+    from ftrm_ros.ros.node import SimNode
     overrides = [Parameter(k, value=v) for k, v in params.items()]
     return ros.add(SimNode(context=ros.context, parameter_overrides=overrides))
 

@@ -26,7 +26,7 @@ DEEP = QoSProfile(depth=2000)
 
 # -- helpers ------------------------------------------------------------------------------------
 def start_sim(ros, **params):
-    from ftrm_ros.node import SimNode
+    from ftrm_ros.ros.node import SimNode
     overrides = [Parameter(k, value=v) for k, v in params.items()]
     return ros.add(SimNode(context=ros.context, parameter_overrides=overrides))
 
@@ -199,7 +199,7 @@ def test_namespace_remap_puts_topics_services_and_node_under_it(ros, tmp_path):
 
 @pytest.mark.parametrize("rtf", [1.0, 5.0])
 def test_duration_in_real_time_stops_by_itself_at_the_duration(tmp_path, rtf):
-    from ftrm_ros.resim import read_run
+    from ftrm_ros.tools.resim import read_run
     path = tmp_path / "run.mcap"
     proc = subprocess.run([sim_executable(), "--ros-args", "-p", "sim.duration:=0.5",
                            "-p", f"sim.realtime_factor:={rtf}", "-p", "sim.publish_rate:=200.0",
@@ -359,7 +359,7 @@ def test_resim_of_a_paused_and_resumed_run_is_bit_exact(ros, tmp_path):
     """Pause, change a parameter and send a setpoint while paused, resume: the recording replays to the bit."""
     from trajectory_msgs.msg import JointTrajectoryPoint
 
-    from ftrm_ros.resim import read_run, resimulate
+    from ftrm_ros.tools.resim import read_run, resimulate
     path = tmp_path / "paused.mcap"
     sim = start_sim(ros, **{"motion.profile": "setpoint", "sim.publish_rate": 200.0, "sim.realtime_factor": 2.0,
                             "record.path": str(path)})

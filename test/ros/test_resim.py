@@ -2,7 +2,7 @@
 from conftest import call_service as call
 from rclpy.parameter import Parameter
 
-from ftrm_ros.resim import read_run, resimulate
+from ftrm_ros.tools.resim import read_run, resimulate
 
 
 def test_live_run_with_setpoints_parameter_changes_and_reset_is_bit_exact(ros, tmp_path):
@@ -11,7 +11,7 @@ def test_live_run_with_setpoints_parameter_changes_and_reset_is_bit_exact(ros, t
     from std_srvs.srv import Trigger
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from ftrm_ros.node import SimNode
+    from ftrm_ros.ros.node import SimNode
     path = tmp_path / "live.mcap"
     sim = ros.add(SimNode(context=ros.context, parameter_overrides=[
         Parameter("motion.profile", value="setpoint"), Parameter("sim.publish_rate", value=200.0),
@@ -87,7 +87,7 @@ def test_resim_detects_a_different_model(tmp_path):
     subprocess.run([str(sim_executable()), "--ros-args", "-p", "sim.duration:=0.5", "-p", "sim.realtime_factor:=0.0",
                     "-p", f"record.path:={path}"], env=run_env(), check=True, capture_output=True, timeout=60)
     assert resimulate(path).identical
-    import ftrm_ros.resim as resim
+    import ftrm_ros.tools.resim as resim
     original = resim.read_run
 
     def tampered(p):
@@ -105,9 +105,9 @@ def test_resim_detects_a_different_model(tmp_path):
 def test_truncated_and_foreign_files(tmp_path, capsys):
     import subprocess
 
-    from ftrm_ros.resim import resimulate_and_report
     from ftrm_ros.testing import child_env as run_env
     from ftrm_ros.testing import sim_executable
+    from ftrm_ros.tools.resim import resimulate_and_report
     path = tmp_path / "run.mcap"
     subprocess.run([str(sim_executable()), "--ros-args", "-p", "sim.duration:=3.0", "-p", "sim.realtime_factor:=0.0",
                     "-p", f"record.path:={path}"], env=run_env(), check=True, capture_output=True, timeout=60)

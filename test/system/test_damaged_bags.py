@@ -5,7 +5,7 @@ and at the recorder's wall-clock flushes) is damaged in copies: a bit flipped in
 compressed data of an inner chunk, the footer cut off, a bit flipped in
 the summary section (a channel's topic name), the footer's summary pointer corrupted. The oracle of
 what is lost is the original file read with mcap's own reader (chunk by chunk), never
-ftrm_ros.mcap_io: a damaged chunk must be left out with exactly its messages, said so (where,
+ftrm_ros.bag.reader: a damaged chunk must be left out with exactly its messages, said so (where,
 which log times, how many per topic), and everything else reported/replayed unchanged; a damaged
 end of file must lose nothing. Never a traceback, never a silently different result.
 """
@@ -143,7 +143,7 @@ def test_report_on_a_flipped_chunk_reports_the_rest_and_says_what_was_lost(bag, 
 
 def test_report_on_a_flipped_chunk_of_a_file_without_footer(bag, tmp_path):
     """The same damage in a file that is read as a stream (its footer is cut off)."""
-    from ftrm_ros.report import analyse, summary_text
+    from ftrm_ros.tools.report import analyse, summary_text
     path = tmp_path / "flipped_no_footer.mcap"
     path.write_bytes(bag["flipped"].read_bytes()[:-20])
     report = analyse(path)
@@ -200,7 +200,7 @@ def test_replay_on_a_flipped_chunk_skips_it_says_so_and_sends_the_rest(ros, bag)
 def test_resim_stops_at_a_flipped_chunk_and_says_the_file_is_incomplete(bag):
     """mcap_io's default (skip_damaged=False, used by re-simulation): stop at the damaged chunk,
     as at a truncation, instead of reading altered bytes."""
-    from ftrm_ros.mcap_io import McapRecording
+    from ftrm_ros.bag.reader import McapRecording
     rec = McapRecording(bag["flipped"])
     read = [(c.topic, m.log_time, m.data) for c, m in rec.messages(log_time_order=False)]
     assert read == bag["before"] and rec.truncated
@@ -228,7 +228,7 @@ def damage_end(data, how):
 
 @pytest.fixture(scope="module")
 def original_report(bag, tmp_path_factory):
-    from ftrm_ros.report import analyse, write_csv
+    from ftrm_ros.tools.report import analyse, write_csv
     out = tmp_path_factory.mktemp("original") / "series.csv"
     report = analyse(bag["original"])
     assert report.stats["samples"] == DURATION_S * 1000 and not report.truncated
@@ -238,7 +238,7 @@ def original_report(bag, tmp_path_factory):
 
 @pytest.mark.parametrize("how", ["footer_cut_off", "topic_flipped_in_the_summary", "summary_pointer_corrupted"])
 def test_report_on_a_damaged_end_of_file_loses_nothing(bag, original_report, tmp_path, how):
-    from ftrm_ros.report import analyse, summary_text, write_csv
+    from ftrm_ros.tools.report import analyse, summary_text, write_csv
     path = tmp_path / f"{how}.mcap"
     path.write_bytes(damage_end(bag["data"], how))
     report = analyse(path)
@@ -272,8 +272,8 @@ def test_report_and_replay_executables_on_a_damaged_summary(ros, bag, original_r
                  what="every /diagnostics message")
     assert probe.got["/diagnostics"] == diagnostics
     # What the replay would publish on every default topic: the original topics, every message.
-    from ftrm_ros.mcap_io import McapRecording
-    from ftrm_ros.replay import Replayer
+    from ftrm_ros.bag.reader import McapRecording
+    from ftrm_ros.tools.replay import Replayer
     replayer = Replayer(McapRecording(path))
     replayer.plan()
     original = file_messages(bag["original"])
@@ -298,7 +298,7 @@ def test_a_bag_folder_with_one_recording_is_read(bag, tmp_path, capsys):
     folder = tmp_path / "bag_one"
     folder.mkdir()
     shutil.copy(bag["original"], folder / "bag_one_0.mcap")
-    from ftrm_ros.report import main as report_main
+    from ftrm_ros.tools.report import main as report_main
     assert report_main([str(folder), "--out", str(tmp_path / "out")]) == 0
     assert capsys.readouterr().out.startswith("ftrm_ros report: bag_one_0.mcap\n")
     assert csv_tips(tmp_path / "out" / "bag_one_0_series.csv") == tip_values(
@@ -309,9 +309,9 @@ def test_a_bag_folder_with_one_recording_is_read(bag, tmp_path, capsys):
 
 
 def test_bag_folders_with_no_or_several_recordings_are_clear_errors(bag, tmp_path, capsys):
-    from ftrm_ros.mcap_io import resolve_recording_path
-    from ftrm_ros.replay import main as replay_main
-    from ftrm_ros.report import main as report_main
+    from ftrm_ros.bag.reader import resolve_recording_path
+    from ftrm_ros.tools.replay import main as replay_main
+    from ftrm_ros.tools.report import main as report_main
     empty = tmp_path / "empty"
     empty.mkdir()
     sqlite = tmp_path / "sqlite"

@@ -58,7 +58,7 @@ P = {"corrected": P_CORRECTED, "paper": P_PAPER}
 def figures_dir(tmp_path_factory):
     """Run the real `figures` once, in a fresh interpreter, and check it never imported ROS."""
     out = tmp_path_factory.mktemp("figures")
-    script = ("import sys; from ftrm_ros.figures import main; rc = main(['--out', sys.argv[1], '--quiet']); "
+    script = ("import sys; from ftrm_ros.paper.figures import main; rc = main(['--out', sys.argv[1], '--quiet']); "
               "assert 'rclpy' not in sys.modules, 'figures imported rclpy'; sys.exit(rc)")
     done = subprocess.run([sys.executable, "-c", script, str(out)], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr

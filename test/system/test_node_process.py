@@ -63,7 +63,7 @@ def check_complete_recording(path: Path, stdout: str) -> int:
         summary = reader.get_summary()
         assert summary is not None and summary.statistics is not None and summary.chunk_indexes
         stats = summary.statistics
-        assert {m.name for m in reader.iter_metadata()} >= {"rosbag2", "ftrm_ros.parameters"}
+        assert {m.name for m in reader.iter_metadata()} >= {"rosbag2", "ftrm_ros.sim.parameters"}
         topic_of = {cid: channel.topic for cid, channel in summary.channels.items()}
         assert sorted(topic_of.values()) == sorted(RECORDED_TOPICS)  # each once
         counts = {topic_of[cid]: stats.channel_message_counts.get(cid, 0) for cid in topic_of}

@@ -45,9 +45,9 @@ import pytest
 from conftest import MAX_DOMAIN_ID, next_domain_id
 
 from ftrm_ros import testing
-from ftrm_ros.engine import Engine, make_setpoint
 from ftrm_ros.model.errors import ParameterError
-from ftrm_ros.parameters import SPEC_BY_NAME, SPECS
+from ftrm_ros.sim.engine import Engine, make_setpoint
+from ftrm_ros.sim.parameters import SPEC_BY_NAME, SPECS
 from ftrm_ros.testing import stream_messages
 
 #: Waits for a subprocess node (start-up, diagnostics) are generous: other jobs load the machine.
@@ -61,7 +61,7 @@ WAIT_S = 30.0
 def start_sim(ros, **params):
     from rclpy.parameter import Parameter
 
-    from ftrm_ros.node import SimNode
+    from ftrm_ros.ros.node import SimNode
     return ros.add(SimNode(context=ros.context,
                            parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]))
 
@@ -295,7 +295,7 @@ def test_atomic_batches_mixing_good_and_bad_values_are_all_or_nothing(ros):
 def test_reset_with_bad_pending_values_never_crashes_the_node(ros):
     from rcl_interfaces.msg import Log
 
-    from ftrm_ros.node import NODE_NAME
+    from ftrm_ros.ros.node import NODE_NAME
     probe = ros.probe()
     sim = start_sim(ros, **{"sim.publish_rate": 100.0})
     assert set_params(probe, {"beam.tip_mass": 0.05}).successful

@@ -2,7 +2,7 @@
 
 Replays run as subprocesses in the test's own ROS domain; a probe node in that domain subscribes
 with ``raw=True`` so that it sees the very CDR bytes, compared with the file read by ``mcap``
-directly (not through ftrm_ros.mcap_io). Timing is checked on the replay's generated /clock
+directly (not through ftrm_ros.bag.reader). Timing is checked on the replay's generated /clock
 (recorded simulation time), never on wall-clock arrival times: how closely the wall-clock
 schedule follows the log times is bench/bench_tools.py --check.
 """
@@ -119,7 +119,7 @@ def write_synthetic(path):
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import JointTrajectoryPoint
 
-    from ftrm_ros.recording import McapRecorder
+    from ftrm_ros.bag.writer import McapRecorder
     with McapRecorder(path) as rec:
         rec.add_topic("/tip/deflection", Vector3Stamped, RELIABLE)
         rec.add_topic("/stability/margins", Float64MultiArray, LATCHED)
@@ -283,7 +283,7 @@ def test_truncated_recording_replays_the_readable_part(ros, sim_run, tmp_path):
 
 
 def test_foreign_and_broken_files_exit_2_with_one_line(tmp_path, capsys):
-    from ftrm_ros.replay import main
+    from ftrm_ros.tools.replay import main
     (tmp_path / "random.mcap").write_bytes(os.urandom(4096))
     (tmp_path / "data.json").write_text(json.dumps({"topics": ["/tip/deflection"]}))
     (tmp_path / "empty.mcap").write_bytes(b"")

@@ -141,7 +141,7 @@ def write_sine(path, amplitude=0.002, frequency_hz=2.0, dt=0.01, n=1000, offset=
     """Only /tip/deflection: offset + A sin(2π f t) on t = (k + 1) dt, one 7 mm spike sample."""
     from geometry_msgs.msg import Vector3Stamped
 
-    from ftrm_ros.recording import McapRecorder
+    from ftrm_ros.bag.writer import McapRecorder
     t = (np.arange(n) + 1) * dt
     w = offset + amplitude * np.sin(2 * np.pi * frequency_hz * t)
     if spike_at is not None:
@@ -158,7 +158,7 @@ def write_sine(path, amplitude=0.002, frequency_hz=2.0, dt=0.01, n=1000, offset=
 
 
 def test_spectrum_is_amplitude_correct_and_settling_window_works(tmp_path):
-    from ftrm_ros.report import amplitude_spectrum, analyse, summary_text
+    from ftrm_ros.tools.report import amplitude_spectrum, analyse, summary_text
     path = tmp_path / "sine.mcap"
     t, w = write_sine(path)
     report = analyse(path, settle_s=1.0)
@@ -185,7 +185,7 @@ def test_truncated_recording_is_reported_and_says_so(tmp_path):
     """A recording cut in the middle of a chunk, as a SIGKILL leaves it (small chunks: many of them)."""
     from mcap.stream_reader import StreamReader
 
-    from ftrm_ros.report import analyse, summary_text, write_outputs
+    from ftrm_ros.tools.report import analyse, summary_text, write_outputs
     path = tmp_path / "full.mcap"
     write_sine(path, chunk_size_bytes=4096)
     with open(path, "rb") as f:
@@ -213,7 +213,7 @@ def test_truncated_recording_is_reported_and_says_so(tmp_path):
 
 
 def test_bad_files_exit_2_with_one_line(tmp_path, capsys):
-    from ftrm_ros.report import main
+    from ftrm_ros.tools.report import main
     (tmp_path / "data.json").write_text('{"not": "mcap"}')
     (tmp_path / "noise.mcap").write_bytes(os.urandom(1000))
     write_sine(tmp_path / "ok.mcap", n=10, spike_at=None)

@@ -140,7 +140,7 @@ def closed_form_tip(epsilon, gamma, acceleration, t):
 
 
 def test_sweep_cli_rows_equal_the_library_and_the_closed_form(serial_csv):
-    from ftrm_ros.sweep import sweep
+    from ftrm_ros.tools.sweep import sweep
     # The installed program's CSV is the library's table, to the last digit.
     table = sweep({"epsilon": [5.0, 15.0], "gamma": [0.001, 0.003]}, duration=1.5, dt=1e-3,
                   fixed={"acceleration": 0.5}, backend="serial")
@@ -219,7 +219,7 @@ SWEEP_ERRORS = [
 @pytest.mark.parametrize("args, message", SWEEP_ERRORS, ids=[" ".join(a) for a, _ in SWEEP_ERRORS])
 def test_sweep_cli_bad_values_and_names_exit_2_naming_them(tmp_path, capsys, args, message):
     """In-process main() (nothing runs: every one fails before the sweep); the out file is not left."""
-    from ftrm_ros.sweep import main
+    from ftrm_ros.tools.sweep import main
     out = tmp_path / "never.csv"
     assert main(["--duration", "1", *args, "--backend", "serial", "--quiet", "--out", str(out)]) == 2
     captured = capsys.readouterr()
@@ -230,7 +230,7 @@ def test_sweep_cli_bad_values_and_names_exit_2_naming_them(tmp_path, capsys, arg
 
 
 def test_sweep_cli_errors_from_the_installed_program(tmp_path, capsys):
-    from ftrm_ros.sweep import main
+    from ftrm_ros.tools.sweep import main
     bad = run("sweep", "--grid", "forcing=corrected,typo", "--duration", "0.5", "--backend", "serial",
               "--out", tmp_path / "x.csv")
     assert bad.returncode == 2 and bad.stdout == "" and "Traceback" not in bad.stderr
@@ -396,7 +396,7 @@ def test_replay_empty_window_is_a_clear_error_with_status_2(recording, capsys):
                                    f"of {recording.name} (the selected topics have log times {span})")
     # A window between two messages of the selected topic (diagnostics at 1, 2, 3 s), in-process:
     # refused before any ROS set-up, one line.
-    from ftrm_ros.replay import main
+    from ftrm_ros.tools.replay import main
     diag = [lt for t, _, lt, _ in messages if t == "/diagnostics"]
     assert [round(x * 1e-9, 3) for x in diag] == [1.0, 2.0, 3.0]
     assert main([str(recording), "--topics", "/diagnostics", "--start", "1.2", "--end", "1.8"]) == 2
@@ -405,8 +405,8 @@ def test_replay_empty_window_is_a_clear_error_with_status_2(recording, capsys):
         f"replay: error: no messages to replay in the window [1.200 s, 1.800 s] of {recording.name} "
         "(the selected topics have log times 1.000 s to 3.000 s)"]
     # The same window widened to hold one message is not empty (it only gets as far as ROS).
-    from ftrm_ros.mcap_io import McapRecording
-    from ftrm_ros.replay import Replayer
+    from ftrm_ros.bag.reader import McapRecording
+    from ftrm_ros.tools.replay import Replayer
     replayer = Replayer(McapRecording(recording), topics=["/diagnostics"])
     replayer.plan()
     replayer.check_window(1_200_000_000, 2_000_000_000)  # no error

@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from ftrm_ros.engine import SETPOINT_HORIZON_S, Engine, make_setpoint, make_trajectory
+from ftrm_ros.sim.engine import SETPOINT_HORIZON_S, Engine, make_setpoint, make_trajectory
 
 
 def run(engine, seconds):

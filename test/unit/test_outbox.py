@@ -2,7 +2,7 @@
 import threading
 import time
 
-from ftrm_ros.node import Outbox
+from ftrm_ros.ros.node import Outbox
 
 
 class FakePublisher:

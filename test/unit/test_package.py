@@ -40,14 +40,14 @@ def _flatten(tree, prefix=""):
 
 
 def test_params_file_holds_exactly_the_declared_defaults():
-    from ftrm_ros.parameters import defaults
+    from ftrm_ros.sim.parameters import defaults
     share = Path(get_package_share_directory("ftrm_ros"))
     params = yaml.safe_load((share / "config" / "ftrm.yaml").read_text())["ftrm_sim"]["ros__parameters"]
     assert _flatten(params) == defaults()
 
 
 def test_readme_documents_every_parameter_and_topic():
-    from ftrm_ros.parameters import SPECS
+    from ftrm_ros.sim.parameters import SPECS
     readme = (Path(__file__).parents[2] / "README.md").read_text()
     for spec in SPECS:
         assert f"`{spec.name}`" in readme, spec.name

@@ -1,4 +1,4 @@
-"""ftrm_ros.recording: MCAP files as rosbag2's MCAP storage writes them, crash- and disk-full-safe.
+"""ftrm_ros.bag.writer: MCAP files as rosbag2's MCAP storage writes them, crash- and disk-full-safe.
 
 Files are read back with ``mcap.reader`` and decoded with ``mcap_ros2.decoder.DecoderFactory``
 (a CDR decoder built from the schema text alone, independent of rclpy). No ROS graph is needed.
@@ -42,8 +42,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Float64MultiArray, MultiArrayDimension, String
 from visualization_msgs.msg import Marker
 
-from ftrm_ros import recording
-from ftrm_ros.recording import (
+from ftrm_ros.bag import writer as recording
+from ftrm_ros.bag.writer import (
     DefinitionNotFoundError,
     McapRecorder,
     RecordingError,
@@ -586,7 +586,7 @@ def test_missing_folder_is_a_clear_error(tmp_path):
 
 UNWRITABLE_CHILD = """
     import sys
-    from ftrm_ros.recording import McapRecorder
+    from ftrm_ros.bag.writer import McapRecorder
     try:
         McapRecorder(sys.argv[1])
     except PermissionError as exc:
@@ -627,7 +627,7 @@ SIGKILL_CHILD = """
     from rclpy.qos import QoSProfile
     from geometry_msgs.msg import Vector3Stamped
     from builtin_interfaces.msg import Time
-    from ftrm_ros.recording import McapRecorder
+    from ftrm_ros.bag.writer import McapRecorder
 
     recorder = McapRecorder(sys.argv[1], flush_period_s=float(sys.argv[2]))
     recorder.add_topic("/ftrm/tip_deflection", Vector3Stamped, QoSProfile(depth=10))
@@ -686,7 +686,7 @@ DISK_FULL_CHILD = """
     import json, resource, signal, shutil, sys, time
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
-    from ftrm_ros.recording import McapRecorder
+    from ftrm_ros.bag.writer import McapRecorder
 
     path, mode, copy_to = sys.argv[1], sys.argv[2], sys.argv[3]
     if mode == "rlimit":

@@ -11,7 +11,7 @@ from scipy.optimize import brentq
 from ftrm_ros.model.motion import ConstantAcceleration, HarmonicDisturbance, StageMotion
 from ftrm_ros.model.params import BeamParams, Damping, ModelParams
 from ftrm_ros.model.simulate import InitialConditions, simulate
-from ftrm_ros.sweep import METRIC_COLUMNS, SETTING_COLUMNS, SWEEP_PARAMETERS, expand_grid, main, sweep
+from ftrm_ros.tools.sweep import METRIC_COLUMNS, SETTING_COLUMNS, SWEEP_PARAMETERS, expand_grid, main, sweep
 
 LENGTH = 0.575
 SMALL_GRID = {"epsilon": [5.0, 15.0], "gamma": [0.001, 0.003], "forcing": ["corrected", "paper"],

@@ -495,7 +495,7 @@ class McapRecorder:
                 index_types=IndexType.ALL, repeat_channels=True, repeat_schemas=True,
                 use_chunking=True, use_statistics=True, use_summary_offsets=True,
                 enable_crcs=True, enable_data_crcs=True)
-            self._writer.start(profile=PROFILE, library=f"ftrm_ros.recording; {LIBRARY_IDENTIFIER}")
+            self._writer.start(profile=PROFILE, library=f"ftrm_ros.bag.writer; {LIBRARY_IDENTIFIER}")
             self._sink.commit()
         except OSError as exc:
             self._sink.close()

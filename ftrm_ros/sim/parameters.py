@@ -12,9 +12,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from .model.errors import ParameterError
-from .model.params import FORCING_CONVENTIONS, MAX_MODES
-from .model.stability import CRITERIA
+from ftrm_ros.model.errors import ParameterError
+from ftrm_ros.model.params import FORCING_CONVENTIONS, MAX_MODES
+from ftrm_ros.model.stability import CRITERIA
 
 PROFILES = ("constant_acceleration", "constant_velocity", "hold", "setpoint")
 

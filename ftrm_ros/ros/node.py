@@ -1,7 +1,7 @@
 """The `sim` node: ``ros2 run ftrm_ros sim`` (node name ``ftrm_sim``).
 
-A thin rclpy layer over :class:`ftrm_ros.engine.Engine`: parameters (declared from
-``ftrm_ros.parameters``), topics, services, the real-time loop and the recording. README.md lists
+A thin rclpy layer over :class:`ftrm_ros.sim.engine.Engine`: parameters (declared from
+``ftrm_ros.sim.parameters``), topics, services, the real-time loop and the recording. README.md lists
 the interface; the physics is all in ``ftrm_ros.model``.
 
 Real-time loop. A dedicated physics thread wakes at the wall time of each publish step (at least
@@ -22,17 +22,14 @@ carries the simulation time of its step; the simulation clock keeps running acro
 """
 from __future__ import annotations
 
-import argparse
 import collections
 import json
 import math
-import sys
 import threading
 import time
 from typing import Any
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
@@ -46,8 +43,6 @@ from rcl_interfaces.msg import (
     ParameterValue,
     SetParametersResult,
 )
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
@@ -58,9 +53,9 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker
 
-from .engine import MAX_TRAJECTORY_BYTES, MAX_TRAJECTORY_POINTS, Engine, InputError, reference_from_message
-from .model.errors import ParameterError
-from .parameters import SPEC_BY_NAME, SPECS
+from ftrm_ros.model.errors import ParameterError
+from ftrm_ros.sim.engine import MAX_TRAJECTORY_BYTES, MAX_TRAJECTORY_POINTS, Engine, InputError, reference_from_message
+from ftrm_ros.sim.parameters import SPEC_BY_NAME, SPECS
 
 NODE_NAME = "ftrm_sim"
 
@@ -350,9 +345,9 @@ class SimNode(Node):
         self.create_service(SetBool, "pause", self._on_pause)
 
     def _default_recorder(self, path: str):
-        from .recording import McapRecorder
+        from ftrm_ros.bag.writer import McapRecorder
         return McapRecorder(path, on_error=lambda err: self.get_logger().error(f"recording stopped: {err}"),
-                            custom_data={"ftrm_ros.node": NODE_NAME})
+                            custom_data={"ftrm_ros.ros.node": NODE_NAME})
 
     def _register_recording(self) -> None:
         rec = self.recorder
@@ -369,7 +364,7 @@ class SimNode(Node):
         rec.add_topic(self.topic_trajectory, JointTrajectory, INPUT_QOS)
         rec.add_topic("/parameter_events", ParameterEvent, STREAM_QOS)
         rec.add_topic(self.topic_events, String, STREAM_QOS)
-        rec.write_metadata("ftrm_ros.parameters", {k: json.dumps(v) for k, v in self.engine.config.items()})
+        rec.write_metadata("ftrm_ros.sim.parameters", {k: json.dumps(v) for k, v in self.engine.config.items()})
 
     def _record(self, topic: str, msg) -> None:
         """Record a received or internal message at the current simulation time.
@@ -848,61 +843,3 @@ class SimNode(Node):
                          + (f" ({r.messages_dropped} dropped)" if r.messages_dropped else "")
                          + (f"; recording error: {r.error}" if r.error else ""))
         return "\n".join(lines)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``ros2 run ftrm_ros sim``; exits 0 on SIGINT/SIGTERM or at sim.duration."""
-    argv = sys.argv if argv is None else argv
-    # The physics thread must get the GIL back soon after its sleep ends: with the default 5 ms
-    # switch interval a busy executor or recorder thread could hold it for a whole publish period.
-    sys.setswitchinterval(2e-4)
-    rclpy.init(args=argv)
-    parser = argparse.ArgumentParser(prog="sim", description="FTRM simulator node (ROS parameters via --ros-args)")
-    parser.add_argument("--executor", choices=("single", "events"), default="single",
-                        help="rclpy executor (single: SingleThreadedExecutor, the measured default)")
-    args = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    node = None
-    try:
-        try:
-            node = SimNode()
-        except (ParameterError, InvalidParameterValueException, InvalidParameterTypeException) as err:
-            print(f"ftrm_sim: bad parameter: {err}", file=sys.stderr)
-            return 2
-        except OSError as err:
-            print(f"ftrm_sim: cannot record to {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
-            return 2
-        replay = node.engine.config["replay.input"]
-        if replay:
-            from .resim import resimulate_and_report
-            node.destroy_node()
-            node = None
-            return resimulate_and_report(replay)
-        if args.executor == "events":
-            from rclpy.experimental import EventsExecutor
-            executor = EventsExecutor()
-        else:
-            executor = SingleThreadedExecutor()
-        node.get_logger().info(f"spinning with the {type(executor).__name__}")
-        executor.add_node(node)
-        while rclpy.ok() and not node.done:
-            executor.spin_once(timeout_sec=0.1)
-        if node.loop_error is not None:
-            return 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:  # noqa: BLE001
-        if rclpy.ok():
-            raise
-        # SIGINT/SIGTERM shut the context down while the node was being built: a clean stop.
-    finally:
-        if node is not None:
-            node.close()
-            print(node.summary())
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,4 +1,4 @@
-"""Reading ftrm_ros recordings (rosbag2-style MCAP, see :mod:`ftrm_ros.recording`) back, robustly.
+"""Reading ftrm_ros recordings (rosbag2-style MCAP, see :mod:`ftrm_ros.bag.writer`) back, robustly.
 
 Shared by ``replay`` and ``report`` (and usable by anything else that reads a run). No ROS graph is
 needed: nothing here imports rclpy at module level (:func:`qos_from_offered_profiles` imports
@@ -68,7 +68,7 @@ __all__ = [
 #: The 8 bytes an MCAP file starts (and, when complete, ends) with.
 MAGIC = b"\x89MCAP0\r\n"
 #: Metadata record written by the sim node with every parameter, JSON-encoded values.
-PARAMETERS_METADATA = "ftrm_ros.parameters"
+PARAMETERS_METADATA = "ftrm_ros.sim.parameters"
 ROS2_PROFILE = "ros2"
 
 #: A Footer record: opcode (1), length (8), summary_start (8), summary_offset_start (8), crc (4).
@@ -654,7 +654,7 @@ def qos_from_offered_profiles(text: str | None) -> tuple[Any, str | None]:
 
 
 def recorded_parameters(metadata: dict[str, dict[str, str]]) -> dict[str, Any] | None:
-    """The sim's parameters at start from the ``ftrm_ros.parameters`` metadata record (values
+    """The sim's parameters at start from the ``ftrm_ros.sim.parameters`` metadata record (values
     JSON-decoded; a value that is not JSON is kept as its string), or ``None`` without it."""
     record = metadata.get(PARAMETERS_METADATA)
     if record is None:

@@ -3,7 +3,7 @@
 ``ros2 run ftrm_ros sim --ros-args -p replay.input:=FILE.mcap`` (or ``resimulate(path)``) reads
 the file's parameter set at start, every applied parameter change, every ``reset`` and every
 applied setpoint/trajectory with the simulation time of the step boundary it took effect at
-(``log_time``), replays them into a fresh :class:`ftrm_ros.engine.Engine` in the node's order
+(``log_time``), replays them into a fresh :class:`ftrm_ros.sim.engine.Engine` in the node's order
 (parameters, reset, input, step; node.py's docstring), and compares the engine's tip deflection
 with every recorded ``tip/deflection`` message. It needs no ROS graph: messages are decoded with
 ``rclpy.serialization.deserialize_message``, which does not need ``rclpy.init``.
@@ -18,8 +18,8 @@ from pathlib import Path
 
 from rclpy.serialization import deserialize_message
 
-from .engine import Engine, reference_from_message
-from .mcap_io import McapRecording, RecordingFileError
+from ftrm_ros.bag.reader import McapRecording, RecordingFileError
+from ftrm_ros.sim.engine import Engine, reference_from_message
 
 _VALUE_FIELDS = {1: "bool_value", 2: "integer_value", 3: "double_value", 4: "string_value"}
 

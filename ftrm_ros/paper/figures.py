@@ -1,9 +1,9 @@
 """Reproduce the paper's Figs. 3–7 (Liu et al. 2015, Section 3) on the batch path, and go past them.
 
 ``ros2 run ftrm_ros figures [--out DIR] [--forcing corrected|paper|both] [--quiet]`` (or
-``python -m ftrm_ros.figures``) writes, for every figure, a PNG and the CSV data behind it, plus
+``python -m ftrm_ros.paper.figures``) writes, for every figure, a PNG and the CSV data behind it, plus
 ``summary.json`` with the numbers REPRODUCTION.md quotes. No ROS import, no ROS graph: only the
-physics core (``ftrm_ros.model``), the sweep runner (``ftrm_ros.sweep``) and matplotlib (Agg).
+physics core (``ftrm_ros.model``), the sweep runner (``ftrm_ros.tools.sweep``) and matplotlib (Agg).
 
 Every figure shows the corrected model (forcing Γ_n, docs/model.md, solid lines) and the paper's
 model as printed (Eq. 16's m_n/ρA, dashed lines) overlaid, unless ``--forcing`` picks one.
@@ -43,12 +43,12 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from .model.modes import ModalModel, build_modal_model, exact_static_tip_deflection
-from .model.motion import ConstantAcceleration, ConstantVelocity, HarmonicDisturbance, Hold, StageMotion
-from .model.params import BeamParams, ModelParams
-from .model.simulate import InitialConditions, Trajectory, simulate
-from .model.stability import LARGE_DEFLECTION_FRACTION, band_edges, band_half_width, paper_eq30_half_width
-from .sweep import single_threaded_blas, sweep, tip_metrics, write_csv
+from ftrm_ros.model.modes import ModalModel, build_modal_model, exact_static_tip_deflection
+from ftrm_ros.model.motion import ConstantAcceleration, ConstantVelocity, HarmonicDisturbance, Hold, StageMotion
+from ftrm_ros.model.params import BeamParams, ModelParams
+from ftrm_ros.model.simulate import InitialConditions, Trajectory, simulate
+from ftrm_ros.model.stability import LARGE_DEFLECTION_FRACTION, band_edges, band_half_width, paper_eq30_half_width
+from ftrm_ros.tools.sweep import single_threaded_blas, sweep, tip_metrics, write_csv
 
 #: Time span of every tip history and window peak [s] (the paper does not state its own).
 TIME_WINDOW = 10.0

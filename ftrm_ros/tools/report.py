@@ -29,7 +29,7 @@ the dominant frequency is the highest bin above 0 Hz refined by parabolic interp
 log amplitude (its uncertainty is well below the bin spacing 1/(N dt), which is also reported).
 
 ω_n are computed from the recorded parameters with :func:`ftrm_ros.model.modes.build_modal_model`
-(the parameters in effect at the end of the run: the ``ftrm_ros.parameters`` record, plus the
+(the parameters in effect at the end of the run: the ``ftrm_ros.sim.parameters`` record, plus the
 recorded changes, beam/model ones only after a recorded reset), checked against the values the
 node published in ``/diagnostics`` when present (which are used if the parameters are missing).
 
@@ -39,7 +39,7 @@ log times and the messages lost per topic (from the file's message indexes), the
 says so too, and the per-topic sequence gaps those messages leave are not counted as recorder
 drops. A file whose footer or summary is cut off or damaged is read as a stream; when its data
 section is complete the summary says so (nothing is lost), else it is TRUNCATED as above. A bag
-folder is read when it holds one recording (see ``ftrm_ros.mcap_io.resolve_recording_path``).
+folder is read when it holds one recording (see ``ftrm_ros.bag.reader.resolve_recording_path``).
 
 Exit status 0, or 2 with one line on stderr (missing/foreign/non-ROS 2 file, a folder without
 exactly one recording, no tip deflection in it, output folder not writable).
@@ -58,7 +58,7 @@ from typing import Any
 
 import numpy as np
 
-from .mcap_io import DamagedChunk, McapRecording, RecordingFileError, recorded_parameters
+from ftrm_ros.bag.reader import DamagedChunk, McapRecording, RecordingFileError, recorded_parameters
 
 PROG = "report"
 DEFAULT_SETTLE_S = 1.0
@@ -206,8 +206,8 @@ def _parameter_value(value: Any) -> Any:
 
 def natural_frequencies(params: dict[str, Any]) -> np.ndarray:
     """ω_n [rad/s] of the beam and model of ``params`` (the sim's parameter names)."""
-    from .model.modes import build_modal_model
-    from .model.params import BeamParams, Damping, ModelParams
+    from ftrm_ros.model.modes import build_modal_model
+    from ftrm_ros.model.params import BeamParams, Damping, ModelParams
     beam = BeamParams(params["beam.length"], params["beam.width"], params["beam.thickness"],
                       params["beam.youngs_modulus"], params["beam.density"], params.get("beam.tip_mass", 0.0))
     model = ModelParams(int(params.get("model.num_modes", 5)), params.get("model.forcing", "corrected"),
@@ -216,7 +216,7 @@ def natural_frequencies(params: dict[str, Any]) -> np.ndarray:
 
 
 def _applies(name: str) -> str:
-    from .parameters import SPEC_BY_NAME
+    from ftrm_ros.sim.parameters import SPEC_BY_NAME
     spec = SPEC_BY_NAME.get(name)
     return spec.applies if spec is not None else "live"
 
@@ -353,7 +353,7 @@ def analyse(path: str | os.PathLike[str], settle_s: float = DEFAULT_SETTLE_S) ->
 
     # Parameters: the metadata record, else the first event's new_parameters; then changes.
     params = recorded_parameters(rec.metadata)
-    source = "the ftrm_ros.parameters metadata record"
+    source = "the ftrm_ros.sim.parameters metadata record"
     changes: list[tuple[float, str, Any]] = []
     if params is None:
         for _, event in param_events:

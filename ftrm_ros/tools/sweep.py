@@ -3,7 +3,7 @@
 One row per grid point (the Cartesian product of the value lists, last name varying fastest),
 each row carrying *all* parameters of its run plus what was measured on it::
 
-    from ftrm_ros.sweep import sweep
+    from ftrm_ros.tools.sweep import sweep
     table = sweep({"epsilon": [5.0, 10.0, 15.0], "gamma": [0.001, 0.003],
                    "acceleration": [0.1, 1.0], "damping_ratio": [0.0, 0.01]},
                   duration=10.0, dt=1e-3)
@@ -69,12 +69,12 @@ from typing import Any
 
 import numpy as np
 
-from .model.errors import ParameterError, check_real
-from .model.modes import ModalModel, build_modal_model
-from .model.motion import ConstantAcceleration, HarmonicDisturbance, StageMotion
-from .model.params import BeamParams, Damping, ModelParams
-from .model.simulate import InitialConditions, simulate
-from .model.stability import LARGE_DEFLECTION_FRACTION, margins
+from ftrm_ros.model.errors import ParameterError, check_real
+from ftrm_ros.model.modes import ModalModel, build_modal_model
+from ftrm_ros.model.motion import ConstantAcceleration, HarmonicDisturbance, StageMotion
+from ftrm_ros.model.params import BeamParams, Damping, ModelParams
+from ftrm_ros.model.simulate import InitialConditions, simulate
+from ftrm_ros.model.stability import LARGE_DEFLECTION_FRACTION, margins
 
 #: Every parameter a sweep can vary, with its default (the paper's case of Section 3:
 #: a = 0.1 m/s², γ = 1 mm, ε = 5 rad/s, w(L,0) = −1 mm, ẇ(L,0) = 1 mm/s, no damping, 5 modes).

@@ -1,6 +1,6 @@
 """The simulation engine of the `sim` node, ROS-free: the node drives it, re-simulation reuses it.
 
-One ``Engine`` holds a validated configuration (``ftrm_ros.parameters``), the modal model, the
+One ``Engine`` holds a validated configuration (``ftrm_ros.sim.parameters``), the modal model, the
 exact stepper and the state: modal tip contributions (η_n, η̇_n), the stage's commanded motion
 (s0, ṡ0) and the step index k (time t = k dt, so long runs never drift).
 
@@ -32,13 +32,13 @@ from typing import Any
 
 import numpy as np
 
-from .model.errors import ParameterError
-from .model.modes import ModalModel, build_modal_model
-from .model.params import BeamParams, Damping, ModelParams
-from .model.simulate import InitialConditions
-from .model.stability import ModeMargins, is_large_deflection, margins
-from .model.stepper import ModalStepper
-from .parameters import SPEC_BY_NAME, validate
+from ftrm_ros.model.errors import ParameterError
+from ftrm_ros.model.modes import ModalModel, build_modal_model
+from ftrm_ros.model.params import BeamParams, Damping, ModelParams
+from ftrm_ros.model.simulate import InitialConditions
+from ftrm_ros.model.stability import ModeMargins, is_large_deflection, margins
+from ftrm_ros.model.stepper import ModalStepper
+from ftrm_ros.sim.parameters import SPEC_BY_NAME, validate
 
 #: Inputs beyond these are rejected as absurd (metres, m/s, m/s², points).
 MAX_POSITION = 1e3

@@ -12,7 +12,7 @@ What is published. Every recorded topic except, by default, the simulator's *inp
 recorded CDR bytes are published as they are (``Publisher.publish(bytes)``, no re-serialisation),
 by a node named ``ftrm_replay``, each topic with the QoS its recorded publisher offered
 (``offered_qos_profiles`` of the channel: reliability, durability, history, depth; see
-:func:`ftrm_ros.mcap_io.qos_from_offered_profiles`), so the latched ``/stability/margins`` is
+:func:`ftrm_ros.bag.reader.qos_from_offered_profiles`), so the latched ``/stability/margins`` is
 transient-local again. Channels whose type is not a ROS 2 message installed here (another
 message encoding than ``cdr``, another schema encoding than ``ros2msg``, an unknown package) are
 skipped with a warning.
@@ -63,7 +63,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from .mcap_io import McapRecording, RecordingFileError, message_class, qos_from_offered_profiles
+from ftrm_ros.bag.reader import McapRecording, RecordingFileError, message_class, qos_from_offered_profiles
 
 PROG = "replay"
 NODE_NAME = "ftrm_replay"

@@ -1,0 +1,310 @@
+"""Vectorised CDR encoding of the simulator's high-rate ROS 2 messages, N messages per call.
+
+``rclpy.serialization.serialize_message`` costs a few microseconds per message; at 1 kHz and
+five topics that alone caps recording at a few times real time. The message types the simulator
+streams have a *fixed* layout once their strings and array lengths are fixed (frame id, joint
+names, the number of modes), so every message of a stream has the same size and its variable
+fields (stamp, doubles) sit at the same byte offsets. Each encoder here lays the message out
+once (cached), then fills an ``(N, size)`` ``uint8`` array with numpy: the constant bytes are
+broadcast from a one-row template and the variable fields are written through a structured
+dtype view. Row ``i`` is exactly the CDR payload of message ``i`` (what a ``cdr`` MCAP channel
+stores as Message data, and what ``rclpy.serialization.deserialize_message`` accepts).
+
+Encoders (all take numpy arrays or sequences; stamps are ``int64`` nanoseconds since the epoch of
+the clock in use, split into ``builtin_interfaces/Time`` ``sec = stamp // 10**9``,
+``nanosec = stamp % 10**9``):
+
+- :func:`vector3_stamped` -- ``geometry_msgs/msg/Vector3Stamped``
+- :func:`point_stamped` -- ``geometry_msgs/msg/PointStamped``
+- :func:`joint_state` -- ``sensor_msgs/msg/JointState``
+- :func:`float64_multiarray` -- ``std_msgs/msg/Float64MultiArray`` (one layout dimension)
+- :func:`clock` -- ``rosgraph_msgs/msg/Clock``
+
+Each returns a C-contiguous ``numpy.ndarray`` of dtype ``uint8`` and shape ``(N, size)``:
+``out.tobytes()`` is the N payloads back to back, ``out[i].tobytes()`` (or ``memoryview(out[i])``)
+is one, and ``out.shape[1]`` is the per-message size.
+
+The CDR rules applied (OMG DDS-XTypes 1.3, 7.4.3 "Extended CDR (XCDR) representation", version 1
+= plain CDR, which is what ROS 2 Jazzy's rmw layers use for ``serialize_message``; OMG CORBA 3.4
+part 2, 9.3 "CDR transfer syntax" for the primitive encodings):
+
+- a 4-byte encapsulation header first: representation id ``CDR_LE`` = ``00 01`` and options
+  ``00 00``; all data little-endian;
+- every primitive is aligned to its own size (``int32``/``uint32`` to 4, ``float64`` to 8)
+  *relative to the first byte after the encapsulation header*, padding with zero bytes;
+- ``string``: ``uint32`` length counting the terminating NUL, the UTF-8 bytes, a NUL byte (an
+  empty string is length 1 and a single NUL);
+- sequences (``T[]``): ``uint32`` element count, then the elements, each aligned as above (so a
+  ``float64[]`` may have up to 4 padding bytes between its count and its first element);
+- nested messages are their fields in order, with no alignment of their own and no padding at
+  the end; no trailing padding after the last field.
+
+Padding: these encoders write zeros. ``serialize_message`` (Fast-CDR, ``rmw_fastrtps_cpp``) does
+*not* initialise padding bytes: they hold whatever was in its buffer. Receivers ignore padding, so
+the payloads are equivalent and decode to equal messages, but compare payloads byte by byte only
+outside the padding.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+__all__ = [
+    "ENCAPSULATION_HEADER",
+    "MAX_STAMP_NS",
+    "clock",
+    "float64_multiarray",
+    "joint_state",
+    "point_stamped",
+    "vector3_stamped",
+]
+
+#: XCDR1 ``CDR_LE`` representation id (00 01) and zero options.
+ENCAPSULATION_HEADER = b"\x00\x01\x00\x00"
+_NS_PER_S = 1_000_000_000
+_INT32_MAX = 2**31 - 1
+_UINT32_MAX = 2**32 - 1
+#: The largest stamp that fits ``builtin_interfaces/Time`` (``int32 sec``): 2**31 s minus 1 ns.
+MAX_STAMP_NS = (_INT32_MAX + 1) * _NS_PER_S - 1
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """One message's bytes: ``template`` (the constant bytes, variable fields zero) and ``dtype``,
+    a structured dtype of itemsize ``size`` naming the variable fields at their offsets."""
+
+    template: np.ndarray
+    dtype: np.dtype
+
+    @property
+    def size(self) -> int:
+        return int(self.template.shape[0])
+
+
+class _LayoutBuilder:
+    """Lays out one CDR message: constant fields are written, variable ones get an offset."""
+
+    def __init__(self) -> None:
+        self._body = bytearray()            # the bytes after the encapsulation header
+        self._fields: dict[str, tuple[str, int, tuple[int, ...]]] = {}
+
+    def _align(self, alignment: int) -> None:
+        self._body += bytes(-len(self._body) % alignment)  # relative to the end of the header
+
+    def uint32(self, value: int, what: str) -> None:
+        if not 0 <= value <= _UINT32_MAX:
+            raise ValueError(f"{what} = {value} does not fit a uint32")
+        self._align(4)
+        self._body += int(value).to_bytes(4, "little")
+
+    def string(self, value: str, what: str) -> None:
+        if not isinstance(value, str):
+            raise TypeError(f"{what} must be a str, got {type(value).__name__}")
+        data = value.encode("utf-8")
+        if b"\x00" in data:
+            raise ValueError(f"{what} {value!r} contains a NUL character, which a CDR string cannot hold")
+        self.uint32(len(data) + 1, f"length of {what}")
+        self._body += data + b"\x00"
+
+    def variable(self, name: str, fmt: str, count: int = 0) -> None:
+        """A field filled per message: ``fmt`` a little-endian numpy format (``<i4``, ``<u4``,
+        ``<f8``); ``count`` > 0 makes it an array of that many elements."""
+        itemsize = np.dtype(fmt).itemsize
+        self._align(itemsize)
+        shape = (count,) if count else ()
+        self._fields[name] = (fmt, len(ENCAPSULATION_HEADER) + len(self._body), shape)
+        self._body += bytes(itemsize * max(count, 1))
+
+    def stamp(self) -> None:
+        """``builtin_interfaces/Time``: ``int32 sec``, ``uint32 nanosec``."""
+        self.variable("sec", "<i4")
+        self.variable("nanosec", "<u4")
+
+    def header(self, frame_id: str) -> None:
+        """``std_msgs/Header``: stamp, ``string frame_id``."""
+        self.stamp()
+        self.string(frame_id, "frame_id")
+
+    def double_sequence(self, name: str, count: int) -> None:
+        """``float64[]`` of a fixed length: count, then the (8-aligned) doubles."""
+        self.uint32(count, f"length of {name}")
+        if count:
+            self.variable(name, "<f8", count)
+
+    def build(self) -> _Layout:
+        template = np.frombuffer(ENCAPSULATION_HEADER + bytes(self._body), dtype=np.uint8)
+        template.setflags(write=False)
+        names = list(self._fields)
+        dtype = np.dtype({
+            "names": names,
+            "formats": [(fmt, shape) if shape else fmt for fmt, _, shape in self._fields.values()],
+            "offsets": [offset for _, offset, _ in self._fields.values()],
+            "itemsize": template.shape[0],
+        })
+        return _Layout(template, dtype)
+
+
+# --------------------------------------------------------------------------------------------
+# Layouts, cached per constant part (frame id, names, lengths)
+# --------------------------------------------------------------------------------------------
+
+@lru_cache(maxsize=256)
+def _header_vector3_layout(frame_id: str) -> _Layout:
+    """Vector3Stamped and PointStamped: Header, then three float64 (x, y, z)."""
+    b = _LayoutBuilder()
+    b.header(frame_id)
+    b.variable("xyz", "<f8", 3)
+    return b.build()
+
+
+@lru_cache(maxsize=256)
+def _joint_state_layout(frame_id: str, names: tuple[str, ...], counts: tuple[int, int, int]) -> _Layout:
+    b = _LayoutBuilder()
+    b.header(frame_id)
+    b.uint32(len(names), "length of name")
+    for i, name in enumerate(names):
+        b.string(name, f"name[{i}]")
+    for field, count in zip(("position", "velocity", "effort"), counts):
+        b.double_sequence(field, count)
+    return b.build()
+
+
+@lru_cache(maxsize=256)
+def _float64_multiarray_layout(label: str, size: int, stride: int, data_offset: int, n: int) -> _Layout:
+    b = _LayoutBuilder()
+    b.uint32(1, "length of layout.dim")      # MultiArrayDimension[] dim, one element:
+    b.string(label, "layout.dim[0].label")    # string label,
+    b.uint32(size, "layout.dim[0].size")      # uint32 size,
+    b.uint32(stride, "layout.dim[0].stride")  # uint32 stride;
+    b.uint32(data_offset, "layout.data_offset")
+    b.double_sequence("data", n)
+    return b.build()
+
+
+@lru_cache(maxsize=1)
+def _clock_layout() -> _Layout:
+    b = _LayoutBuilder()
+    b.stamp()
+    return b.build()
+
+
+# --------------------------------------------------------------------------------------------
+# Filling
+# --------------------------------------------------------------------------------------------
+
+def _stamps(stamp_ns, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(sec, nanosec)`` of integer nanosecond stamps; ValueError names ``what`` when one is
+    negative or beyond :data:`MAX_STAMP_NS` (``int32 sec``)."""
+    stamps = np.asarray(stamp_ns)
+    if stamps.ndim != 1:
+        raise ValueError(f"{what}: stamp_ns must be one-dimensional (N,), got shape {stamps.shape}")
+    if stamps.dtype.kind not in "iu":
+        raise TypeError(f"{what}: stamp_ns must be integer nanoseconds, got dtype {stamps.dtype}")
+    if stamps.size:
+        low, high = int(stamps.min()), int(stamps.max())
+        if low < 0 or high > MAX_STAMP_NS:
+            bad = int(np.flatnonzero((stamps < 0) | (stamps > MAX_STAMP_NS))[0])
+            raise ValueError(
+                f"{what}: stamp_ns[{bad}] = {int(stamps[bad])} ns is out of range: builtin_interfaces/Time "
+                f"has int32 sec, so a stamp must be 0 .. {MAX_STAMP_NS} ns (0 .. 2**31 s)")
+    stamps = stamps.astype(np.int64, copy=False)
+    sec = stamps // _NS_PER_S
+    return sec, stamps - sec * _NS_PER_S
+
+
+def _doubles(values, shape: tuple[int, ...], name: str) -> np.ndarray:
+    """``values`` as float64 of ``shape`` (scalars and rows broadcast); ValueError names it."""
+    array = np.asarray(values, dtype=np.float64)
+    try:
+        return np.broadcast_to(array, shape)
+    except ValueError:
+        raise ValueError(f"{name} has shape {array.shape}, expected {shape}") from None
+
+
+def _fill(layout: _Layout, n: int, **fields: np.ndarray) -> np.ndarray:
+    out = np.empty((n, layout.size), dtype=np.uint8)
+    out[:] = layout.template
+    records = out.view(layout.dtype).reshape(n)
+    for name, values in fields.items():
+        records[name] = values
+    return out
+
+
+def _header_vector3(what: str, stamp_ns, x, y, z, frame_id: str) -> np.ndarray:
+    sec, nanosec = _stamps(stamp_ns, f"{what} header.stamp")
+    n = sec.shape[0]
+    layout = _header_vector3_layout(frame_id)
+    xyz = np.empty((n, 3), dtype=np.float64)
+    for column, (name, values) in enumerate((("x", x), ("y", y), ("z", z))):
+        xyz[:, column] = _doubles(values, (n,), f"{what} {name}")
+    return _fill(layout, n, sec=sec, nanosec=nanosec, xyz=xyz)
+
+
+def vector3_stamped(stamp_ns, x, y, z, frame_id: str) -> np.ndarray:
+    """``geometry_msgs/msg/Vector3Stamped`` payloads: ``header.stamp`` from ``stamp_ns`` (N,),
+    ``header.frame_id``, ``vector`` = (``x``, ``y``, ``z``), each (N,) or a scalar.
+
+    Returns ``(N, size)`` uint8, ``size = 4 + align8(12 + len(frame_id) + 1) + 24``."""
+    return _header_vector3("Vector3Stamped", stamp_ns, x, y, z, frame_id)
+
+
+def point_stamped(stamp_ns, x, y, z, frame_id: str) -> np.ndarray:
+    """``geometry_msgs/msg/PointStamped`` payloads (the same layout as Vector3Stamped):
+    ``header.stamp`` from ``stamp_ns`` (N,), ``header.frame_id``, ``point`` = (``x``, ``y``, ``z``)."""
+    return _header_vector3("PointStamped", stamp_ns, x, y, z, frame_id)
+
+
+def _columns(values, n: int, name: str) -> np.ndarray:
+    """A JointState value array: (N, J), or None / an empty sequence for an empty field."""
+    if values is None:
+        return np.empty((n, 0), dtype=np.float64)
+    array = np.asarray(values, dtype=np.float64)
+    if array.ndim == 1 and array.shape[0] == 0:
+        return np.empty((n, 0), dtype=np.float64)
+    if array.ndim != 2 or array.shape[0] != n:
+        raise ValueError(f"joint_state: {name} has shape {array.shape}, expected (N, J) with N = {n}")
+    return array
+
+
+def joint_state(stamp_ns, names: Sequence[str], position=None, velocity=None, effort=None,
+                frame_id: str = "") -> np.ndarray:
+    """``sensor_msgs/msg/JointState`` payloads: ``header.stamp`` from ``stamp_ns`` (N,),
+    ``header.frame_id``, ``name`` = ``names`` (the same J names in every message), and
+    ``position`` / ``velocity`` / ``effort`` as (N, J_k) float64 arrays (J_k is normally J;
+    ``None`` or ``[]`` leaves that field empty, as JointState allows).
+
+    Returns ``(N, size)`` uint8."""
+    if isinstance(names, str):
+        raise TypeError("joint_state: names must be a sequence of str, not a str")
+    sec, nanosec = _stamps(stamp_ns, "JointState header.stamp")
+    n = sec.shape[0]
+    columns = {name: _columns(values, n, name)
+               for name, values in (("position", position), ("velocity", velocity), ("effort", effort))}
+    layout = _joint_state_layout(frame_id, tuple(names), tuple(c.shape[1] for c in columns.values()))
+    return _fill(layout, n, sec=sec, nanosec=nanosec, **{k: v for k, v in columns.items() if v.shape[1]})
+
+
+def float64_multiarray(data, label: str, *, size: int | None = None, stride: int | None = None,
+                       data_offset: int = 0) -> np.ndarray:
+    """``std_msgs/msg/Float64MultiArray`` payloads with one layout dimension:
+    ``layout.dim = [MultiArrayDimension(label=label, size=size, stride=stride)]`` (``size`` and
+    ``stride`` default to n), ``layout.data_offset``, and ``data`` = row i of ``data`` (N, n).
+
+    Returns ``(N, size)`` uint8 (``out.shape[1]`` is the message size, not the ``size`` argument)."""
+    values = np.asarray(data, dtype=np.float64)
+    if values.ndim != 2:
+        raise ValueError(f"float64_multiarray: data must be (N, n), got shape {values.shape}")
+    n_messages, n = values.shape
+    layout = _float64_multiarray_layout(label, n if size is None else int(size),
+                                        n if stride is None else int(stride), int(data_offset), n)
+    return _fill(layout, n_messages, **({"data": values} if n else {}))
+
+
+def clock(stamp_ns) -> np.ndarray:
+    """``rosgraph_msgs/msg/Clock`` payloads: ``clock`` from ``stamp_ns`` (N,). Returns ``(N, 12)``
+    uint8."""
+    sec, nanosec = _stamps(stamp_ns, "Clock clock")
+    return _fill(_clock_layout(), sec.shape[0], sec=sec, nanosec=nanosec)

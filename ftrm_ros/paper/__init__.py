@@ -1,0 +1,1 @@
+"""The paper's figures, corrected and as printed, regenerated from the model."""

@@ -1,0 +1,1 @@
+"""The rclpy layer: the `sim` node, its topic table, message builders and the publisher thread."""

@@ -1,0 +1,1 @@
+"""The command-line tools beside the node: replay, re-simulation, report and parameter sweeps."""
