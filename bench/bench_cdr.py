@@ -194,6 +194,7 @@ class Merge:
 
     stream: np.ndarray
     index: np.ndarray
+    order: np.ndarray          # position of each message in the streams' concatenation
     log_time: np.ndarray
     offset: np.ndarray
     placed: list[np.ndarray]
@@ -212,7 +213,7 @@ def merge(streams: list[Stream]) -> Merge:
     bounds = np.concatenate(([0], np.cumsum(counts)))
     placed = [offset[rank[bounds[i]:bounds[i + 1]]] for i in range(len(streams))]
     index = np.concatenate([np.arange(c, dtype=np.int64) for c in counts])[order]
-    return Merge(stream_of[order], index, log_time[order], offset, placed)
+    return Merge(stream_of[order], index, order, log_time[order], offset, placed)
 
 
 def rows_to_bytes(streams: list[Stream], m: Merge) -> list[bytes]:
@@ -243,12 +244,10 @@ def write_mcap_writer(path: Path, streams: list[Stream], m: Merge, data: list[by
         for s in streams:
             schema = w.register_schema(s.type_name, "ros2msg", message_definition(s.type_name).encode())
             ids.append(w.register_channel(s.topic, "cdr", schema, _channel_metadata(s.type_name)))
-        channel = [ids[k] for k in m.stream.tolist()]
+        channel = np.array(ids)[m.stream].tolist()
         log = m.log_time.tolist()
-        pub = [streams[k].publish_time[i] for k, i in zip(m.stream.tolist(), m.index.tolist())] \
-            if len(streams) and not all(np.array_equal(s.publish_time - s.log_time, streams[0].publish_time - streams[0].log_time)
-                                        for s in streams) else [t + int(streams[0].publish_time[0] - streams[0].log_time[0]) for t in log]
-        seq = [int(streams[k].sequence[i]) for k, i in zip(m.stream.tolist(), m.index.tolist())]
+        pub = np.concatenate([s.publish_time for s in streams])[m.order].tolist()
+        seq = np.concatenate([s.sequence for s in streams])[m.order].tolist()
         add = w.add_message
         for c, t, d, p, q in zip(channel, log, data, pub, seq):
             add(c, t, d, p, q)

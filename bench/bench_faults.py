@@ -259,7 +259,7 @@ def hostile_messages(work: Path):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from ftrm_ros.sim.engine import InputError, reference_from_message
+    from ftrm_ros.sim.reference import InputError, reference_from_message
     missed: list[str] = []
     with Scenario("hostile", "motion.profile:=setpoint", "stage.max_acceleration:=10000.0",
                   "stage.servo_bandwidth:=200.0", work=work) as sc:
@@ -298,7 +298,7 @@ def oversized_trajectory(work: Path):
     from trajectory_msgs.msg import JointTrajectory
 
     from ftrm_ros.ros.node import NODE_NAME
-    from ftrm_ros.sim.engine import MAX_TRAJECTORY_BYTES, MAX_TRAJECTORY_POINTS
+    from ftrm_ros.sim.reference import MAX_TRAJECTORY_BYTES, MAX_TRAJECTORY_POINTS
     missed: list[str] = []
     figures: dict = {}
     # Decoded, then refused on the count; and refused on the byte length without decoding.

@@ -510,7 +510,7 @@ def stream_messages(path: Path):
 def special_floats() -> list[float]:
     """Adversarial numbers for input fields: NaN, ±inf, ±0, subnormals, the smallest normal,
     ±1e300, ±max float, the engine's limits and the next float past them, and a few plain values."""
-    from ftrm_ros.sim.engine import MAX_ACCELERATION, MAX_POSITION, MAX_VELOCITY
+    from ftrm_ros.sim.reference import MAX_ACCELERATION, MAX_POSITION, MAX_VELOCITY
     return [math.nan, -math.nan, math.inf, -math.inf, 0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308,
             1e-300, 1e300, -1e300, 1.7976931348623157e308, -1.7976931348623157e308,
             MAX_POSITION, -MAX_POSITION, math.nextafter(MAX_POSITION, math.inf), MAX_VELOCITY,

@@ -42,7 +42,10 @@ part 2, 9.3 "CDR transfer syntax" for the primitive encodings):
 Padding: these encoders write zeros. ``serialize_message`` (Fast-CDR, ``rmw_fastrtps_cpp``) does
 *not* initialise padding bytes: they hold whatever was in its buffer. Receivers ignore padding, so
 the payloads are equivalent and decode to equal messages, but compare payloads byte by byte only
-outside the padding.
+outside the padding. Also, when the last field is an *empty* ``float64[]`` (e.g. a JointState
+with ``effort=[]``), ``serialize_message`` returns 4 more bytes than the message holds: it sizes its
+output with the type support's size estimate, which aligns even an empty sequence's (absent)
+elements to 8. These encoders end at the last field, as the CDR stream does.
 """
 from __future__ import annotations
 

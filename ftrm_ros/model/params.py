@@ -11,6 +11,26 @@ from .errors import ParameterError, check_choice, check_int, check_real
 FORCING_CONVENTIONS = ("corrected", "paper")
 #: Largest number of modes the core computes (the stable shapes hold well past this).
 MAX_MODES = 40
+#: The one table of physical bounds (unit, low, high): ``BeamParams`` and ``Damping`` check against
+#: it, and the node's parameter table (``ftrm_ros.sim.parameters``) declares the same ranges.
+LIMITS: dict[str, tuple[str, float, float]] = {
+    "beam.length": ("m", 0.01, 10.0),
+    "beam.width": ("m", 1e-4, 1.0),
+    "beam.thickness": ("m", 1e-5, 0.1),
+    "beam.youngs_modulus": ("Pa", 1e6, 1e12),
+    "beam.density": ("kg/m^3", 10.0, 1e5),
+    "beam.tip_mass": ("kg", 0.0, 100.0),
+    "beam.tip_rotary_inertia": ("kg m^2", 0.0, 1e3),
+    "beam.damping_ratio": ("", 0.0, 2.0),
+    "damping.rayleigh_mass": ("1/s", 0.0, 1e4),
+    "damping.rayleigh_stiffness": ("s", 0.0, 1.0),
+}
+
+
+def check_limit(name: str, value, label: str | None = None) -> float:
+    """``value`` as a float within ``LIMITS[name]``; ParameterError naming ``label`` (or ``name``)."""
+    unit, low, high = LIMITS[name]
+    return check_real(label or name, value, low=low, high=high, unit=unit)
 
 
 @dataclass(frozen=True)
@@ -32,15 +52,8 @@ class BeamParams:
 
     def __post_init__(self):
         set_ = object.__setattr__
-        set_(self, "length", check_real("beam.length", self.length, low=1e-3, high=100.0, unit="m"))
-        set_(self, "width", check_real("beam.width", self.width, low=1e-5, high=10.0, unit="m"))
-        set_(self, "thickness", check_real("beam.thickness", self.thickness, low=1e-6, high=1.0, unit="m"))
-        set_(self, "youngs_modulus", check_real("beam.youngs_modulus", self.youngs_modulus,
-                                                low=1e3, high=1e13, unit="Pa"))
-        set_(self, "density", check_real("beam.density", self.density, low=1.0, high=1e5, unit="kg/m^3"))
-        set_(self, "tip_mass", check_real("beam.tip_mass", self.tip_mass, low=0.0, high=1e4, unit="kg"))
-        set_(self, "tip_rotary_inertia", check_real("beam.tip_rotary_inertia", self.tip_rotary_inertia,
-                                                    low=0.0, high=1e3, unit="kg m^2"))
+        for name in ("length", "width", "thickness", "youngs_modulus", "density", "tip_mass", "tip_rotary_inertia"):
+            set_(self, name, check_limit(f"beam.{name}", getattr(self, name)))
 
     @property
     def area(self) -> float:
@@ -93,17 +106,16 @@ class Damping:
 
     def __post_init__(self):
         if np.ndim(self.ratio) == 0:
-            ratio = check_real("beam.damping_ratio", self.ratio, low=0.0, high=10.0)
+            ratio = check_limit("beam.damping_ratio", self.ratio)
         else:
-            ratio = tuple(check_real(f"beam.damping_ratio[{i}]", r, low=0.0, high=10.0)
+            ratio = tuple(check_limit("beam.damping_ratio", r, f"beam.damping_ratio[{i}]")
                           for i, r in enumerate(self.ratio))
             if not ratio:
                 raise ParameterError("beam.damping_ratio", self.ratio, "must be one value or one per mode")
         object.__setattr__(self, "ratio", ratio)
-        object.__setattr__(self, "rayleigh_mass", check_real(
-            "damping.rayleigh_mass", self.rayleigh_mass, low=0.0, high=1e4, unit="1/s"))
-        object.__setattr__(self, "rayleigh_stiffness", check_real(
-            "damping.rayleigh_stiffness", self.rayleigh_stiffness, low=0.0, high=1.0, unit="s"))
+        object.__setattr__(self, "rayleigh_mass", check_limit("damping.rayleigh_mass", self.rayleigh_mass))
+        object.__setattr__(self, "rayleigh_stiffness", check_limit("damping.rayleigh_stiffness",
+                                                                   self.rayleigh_stiffness))
 
     def ratios(self, omega: np.ndarray) -> np.ndarray:
         """ζ_n for natural frequencies ``omega`` [rad/s]."""

@@ -54,8 +54,9 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker
 
 from ftrm_ros.model.errors import ParameterError
-from ftrm_ros.sim.engine import MAX_TRAJECTORY_BYTES, MAX_TRAJECTORY_POINTS, Engine, InputError, reference_from_message
+from ftrm_ros.sim.engine import Engine
 from ftrm_ros.sim.parameters import SPEC_BY_NAME, SPECS
+from ftrm_ros.sim.reference import MAX_TRAJECTORY_BYTES, MAX_TRAJECTORY_POINTS, InputError, reference_from_message
 
 NODE_NAME = "ftrm_sim"
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ftrm_ros.model.errors import ParameterError
-from ftrm_ros.model.params import FORCING_CONVENTIONS, MAX_MODES
+from ftrm_ros.model.params import FORCING_CONVENTIONS, LIMITS, MAX_MODES
 from ftrm_ros.model.stability import CRITERIA
 
 PROFILES = ("constant_acceleration", "constant_velocity", "hold", "setpoint")
@@ -73,14 +73,14 @@ class ParamSpec:
 
 
 SPECS: tuple[ParamSpec, ...] = (
-    ParamSpec("beam.length", 0.575, "Arm length L", "m", 0.01, 10.0, applies="reset"),
-    ParamSpec("beam.width", 0.028, "Arm width b", "m", 1e-4, 1.0, applies="reset"),
-    ParamSpec("beam.thickness", 0.001, "Arm thickness h", "m", 1e-5, 0.1, applies="reset"),
-    ParamSpec("beam.youngs_modulus", 197e9, "Young's modulus E", "Pa", 1e6, 1e12, applies="reset"),
-    ParamSpec("beam.density", 7850.0, "Density rho", "kg/m^3", 10.0, 1e5, applies="reset"),
-    ParamSpec("beam.tip_mass", 0.0, "End-effector (tip) mass M_t", "kg", 0.0, 100.0, applies="reset"),
-    ParamSpec("beam.damping_ratio", 0.0, "Modal damping ratio zeta, all modes (the paper: 0)", "", 0.0, 2.0,
-              applies="reset"),
+    ParamSpec("beam.length", 0.575, "Arm length L", *LIMITS["beam.length"], applies="reset"),
+    ParamSpec("beam.width", 0.028, "Arm width b", *LIMITS["beam.width"], applies="reset"),
+    ParamSpec("beam.thickness", 0.001, "Arm thickness h", *LIMITS["beam.thickness"], applies="reset"),
+    ParamSpec("beam.youngs_modulus", 197e9, "Young's modulus E", *LIMITS["beam.youngs_modulus"], applies="reset"),
+    ParamSpec("beam.density", 7850.0, "Density rho", *LIMITS["beam.density"], applies="reset"),
+    ParamSpec("beam.tip_mass", 0.0, "End-effector (tip) mass M_t", *LIMITS["beam.tip_mass"], applies="reset"),
+    ParamSpec("beam.damping_ratio", 0.0, "Modal damping ratio zeta, all modes (the paper: 0)",
+              *LIMITS["beam.damping_ratio"], applies="reset"),
     ParamSpec("model.num_modes", 5, "Number of assumed modes", "", 1, MAX_MODES, applies="reset"),
     ParamSpec("model.forcing", "corrected", "Modal forcing: corrected (Gamma_n) or paper (Eq. 16 as printed)",
               choices=FORCING_CONVENTIONS, applies="reset"),

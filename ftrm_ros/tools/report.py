@@ -205,14 +205,10 @@ def _parameter_value(value: Any) -> Any:
 
 
 def natural_frequencies(params: dict[str, Any]) -> np.ndarray:
-    """ω_n [rad/s] of the beam and model of ``params`` (the sim's parameter names)."""
-    from ftrm_ros.model.modes import build_modal_model
-    from ftrm_ros.model.params import BeamParams, Damping, ModelParams
-    beam = BeamParams(params["beam.length"], params["beam.width"], params["beam.thickness"],
-                      params["beam.youngs_modulus"], params["beam.density"], params.get("beam.tip_mass", 0.0))
-    model = ModelParams(int(params.get("model.num_modes", 5)), params.get("model.forcing", "corrected"),
-                        Damping(params.get("beam.damping_ratio", 0.0)))
-    return build_modal_model(beam, model).omega
+    """ω_n [rad/s] of the beam and model of ``params`` (the sim's parameter names; others ignored)."""
+    from ftrm_ros.sim.factory import modal_model
+    from ftrm_ros.sim.parameters import SPEC_BY_NAME
+    return modal_model({k: v for k, v in params.items() if k in SPEC_BY_NAME}).omega
 
 
 def _applies(name: str) -> str:

@@ -19,7 +19,8 @@ from pathlib import Path
 from rclpy.serialization import deserialize_message
 
 from ftrm_ros.bag.reader import McapRecording, RecordingFileError
-from ftrm_ros.sim.engine import Engine, reference_from_message
+from ftrm_ros.sim.engine import Engine
+from ftrm_ros.sim.reference import reference_from_message
 
 _VALUE_FIELDS = {1: "bool_value", 2: "integer_value", 3: "double_value", 4: "string_value"}
 

@@ -35,14 +35,14 @@ from conftest import call_service
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ftrm_ros.sim.engine import (
+from ftrm_ros.sim.engine import Engine
+from ftrm_ros.sim.reference import (
     MAX_ACCELERATION,
     MAX_POSITION,
     MAX_TRAJECTORY_DURATION,
     MAX_TRAJECTORY_POINTS,
     MAX_VELOCITY,
     SETPOINT_HORIZON_S,
-    Engine,
     InputError,
     make_trajectory,
     reference_from_message,
@@ -373,7 +373,7 @@ def test_oversized_trajectory_is_rejected_with_the_reason(ros, points, reason):
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     from ftrm_ros.ros.node import NODE_NAME
-    from ftrm_ros.sim.engine import MAX_TRAJECTORY_BYTES
+    from ftrm_ros.sim.reference import MAX_TRAJECTORY_BYTES
     probe = ros.probe()
     rosout = Sink(probe, Log, "/rosout")
     sim = start_sim(ros, **{"motion.profile": "setpoint", "sim.publish_rate": 100.0})

@@ -46,8 +46,9 @@ from conftest import MAX_DOMAIN_ID, next_domain_id
 
 from ftrm_ros import testing
 from ftrm_ros.model.errors import ParameterError
-from ftrm_ros.sim.engine import Engine, make_setpoint
+from ftrm_ros.sim.engine import Engine
 from ftrm_ros.sim.parameters import SPEC_BY_NAME, SPECS
+from ftrm_ros.sim.reference import make_setpoint
 from ftrm_ros.testing import stream_messages
 
 #: Waits for a subprocess node (start-up, diagnostics) are generous: other jobs load the machine.

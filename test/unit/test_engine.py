@@ -3,7 +3,8 @@ import math
 
 import pytest
 
-from ftrm_ros.sim.engine import SETPOINT_HORIZON_S, Engine, make_setpoint, make_trajectory
+from ftrm_ros.sim.engine import Engine
+from ftrm_ros.sim.reference import SETPOINT_HORIZON_S, make_setpoint, make_trajectory
 
 
 def run(engine, seconds):

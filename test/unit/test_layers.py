@@ -36,7 +36,7 @@ def layer_violations(subpackage: str) -> list[str]:
     allowed, ros_ok = ALLOWED[subpackage]
     bad = []
     for path in sorted((PACKAGE / subpackage).rglob("*.py")):
-        for name in imports_of(path):
+        for name in sorted(imports_of(path)):
             parts = name.split(".")
             if parts[0] == "ftrm_ros" and len(parts) > 1 and parts[1] not in (subpackage, *allowed):
                 bad.append(f"{path.relative_to(PACKAGE)} imports {name}")
@@ -62,4 +62,4 @@ def test_the_check_sees_a_relative_import_upwards(tmp_path, monkeypatch):
     (fake / "__init__.py").write_text("")
     (fake / "bad.py").write_text("from ..ros import node\nimport rclpy\n")
     monkeypatch.setattr(__import__(__name__), "PACKAGE", tmp_path / "ftrm_ros")
-    assert layer_violations("model") == ["model/bad.py imports ftrm_ros.ros", "model/bad.py imports ROS (rclpy)"]
+    assert sorted(layer_violations("model")) == ["model/bad.py imports ROS (rclpy)", "model/bad.py imports ftrm_ros.ros"]
