@@ -35,7 +35,9 @@ from ftrm_ros.model.modes import ModalModel
 from ftrm_ros.model.simulate import InitialConditions
 from ftrm_ros.model.stability import ModeMargins, is_large_deflection, margins
 from ftrm_ros.model.stepper import ModalStepper
+from ftrm_ros.model.streaming import ModalStream
 from ftrm_ros.sim.factory import modal_model
+from ftrm_ros.sim.frames import Boundary, Frame
 from ftrm_ros.sim.parameters import SPEC_BY_NAME, validate
 from ftrm_ros.sim.reference import Reference
 
@@ -104,6 +106,7 @@ class Engine:
                 # the engine adds (ε_old − ε_new) t to φ. γ or φ themselves change at once.
                 self._phase_offset += (self.config["disturbance.frequency"] - config["disturbance.frequency"]) * self.time
                 self.stepper, self.margins, self.harmonics = self._build_stepper(self.modal, config, self._phase_offset)
+                self._stream.set_stepper(self.stepper)
                 self.margins_version += 1
             old_profile = self.config["motion.profile"]
             self.config = config
@@ -127,7 +130,7 @@ class Engine:
         self.modal, self.stepper, self.margins, self.harmonics = built
         self.margins_version = getattr(self, "margins_version", 0) + 1
         self.dt = c["sim.dt"]
-        self.state = initial.modal_state(self.modal)
+        self._stream = ModalStream(self.stepper, initial.modal_state(self.modal))
         self.step_index = 0
         self.stage_position0 = 0.0
         self.stage_velocity0 = c["motion.velocity"] if c["motion.profile"] == "constant_velocity" else 0.0
@@ -185,18 +188,99 @@ class Engine:
         return min(max(acc, -limit), limit)
 
     def step(self) -> None:
-        """Advance one dt: modal state exactly, stage with s̈0 held over the step."""
-        acc = self._profile_acceleration()
-        self.state = self.stepper.step(self.state, self.time, acc, acc)
-        dt = self.dt
-        self.stage_position0 += self.stage_velocity0 * dt + 0.5 * acc * dt * dt
-        self.stage_velocity0 += acc * dt
-        self.step_index += 1
-        tip = abs(self.tip_deflection)
-        if tip > self.peak_tip_deflection:
-            self.peak_tip_deflection = tip
+        """Advance one dt (a block of one step: the same numbers as any other cut, see ``advance``)."""
+        self.advance(1)
+
+    def advance(self, steps: int) -> Frame:
+        """Advance ``steps`` steps of dt and return every published quantity after each of them.
+
+        The modal state follows the exact recurrence of ``ModalStream`` and the stage its servo
+        law with s̈0 held over each step; both are computed so that the result does not depend on
+        how a run is cut into blocks (a run advanced 1 + 999 steps equals one advanced 1000, to
+        the bit), which keeps re-simulation bit-exact whatever blocks the node ran. Inputs and
+        parameter changes apply only between blocks (``apply_boundary``).
+        """
+        if steps < 1:
+            raise ValueError(f"steps must be at least 1, got {steps}")
+        dt, first = self.dt, self.step_index
+        c = self.config
+        if c["motion.profile"] == "constant_acceleration":  # s̈0 = a, no servo: no call per step
+            a = float(c["motion.acceleration"])
+            acc = [a] * steps
+            position, velocity = self.stage_position0, self.stage_velocity0
+            positions, velocities = [], []
+            for _ in range(steps):
+                position += velocity * dt + 0.5 * a * dt * dt
+                velocity += a * dt
+                positions.append(position)
+                velocities.append(velocity)
+            self.stage_position0, self.stage_velocity0 = position, velocity
+            self.step_index = first + steps
+            after = acc
+        else:
+            acc, positions, velocities, after = [], [], [], []
+            for _ in range(steps):
+                a = self._profile_acceleration()
+                self.stage_position0 += self.stage_velocity0 * dt + 0.5 * a * dt * dt
+                self.stage_velocity0 += a * dt
+                self.step_index += 1
+                acc.append(a)
+                positions.append(self.stage_position0)
+                velocities.append(self.stage_velocity0)
+            after = acc[1:] + [self._profile_acceleration()]
+        eta, eta_dot = self._stream.advance(first, np.array(acc))
+        frame = self._frame(first, eta, eta_dot, np.array(positions), np.array(velocities), np.array(after))
+        peak = float(np.abs(frame.tip).max())
+        if peak > self.peak_tip_deflection:
+            self.peak_tip_deflection = peak
+        return frame
+
+    def _frame(self, first: int, eta, eta_dot, position0, velocity0, acc0) -> Frame:
+        steps = np.arange(first + 1, first + 1 + eta.shape[0], dtype=np.int64)
+        g, eps, phi = self.harmonics[0]
+        theta = eps * (steps * self.dt) + phi
+        sin, cos = np.sin(theta), np.cos(theta)
+        acc = acc0 - g * eps * eps * sin
+        m = self.modal
+        eta_ddot = -2.0 * m.zeta * m.omega * eta_dot - m.omega**2 * eta - m.tip_participation * acc[:, None]
+        force = (self.config["stage.mass"] + m.beam.beam_mass + m.beam.tip_mass) * acc
+        for i in range(m.omega.size):
+            force = force + m.mass_participation[i] * eta_ddot[:, i]
+        return Frame(steps=steps, stage_position=position0 + g * sin, stage_velocity=velocity0 + g * eps * cos,
+                     stage_acceleration=acc, drive_force=force, eta=eta, eta_dot=eta_dot, tip=eta.sum(axis=1))
+
+    def apply_boundary(self, changes: dict[str, Any] | None = None, reset: bool = False,
+                       reference: Reference | None = None) -> Boundary:
+        """Everything that takes effect between two blocks, in the one order the node and
+        re-simulation share: parameter changes, then a reset, then the newest input.
+
+        A change that fails validation (refused when it was set; defensive here) or a reset whose
+        pending values do not build is reported in the result, with nothing of it applied; the
+        rest still applies.
+        """
+        result = Boundary()
+        if changes:
+            try:
+                result.held = self.apply(changes)
+                result.applied = dict(changes)
+            except ParameterError as err:
+                result.change_error = err
+        if reset:
+            try:
+                self.reset()
+                result.reset = True
+            except ParameterError as err:
+                result.reset_error = err
+        if reference is not None:
+            self.set_reference(reference)
+        return result
 
     # -- outputs ------------------------------------------------------------------------------
+    @property
+    def state(self) -> np.ndarray:
+        """(η_n, η̇_n) after the last step, (num_modes, 2) [m, m/s]."""
+        return self._stream.state
+
     @property
     def tip_deflection(self) -> float:
         """w(L, t) [m]."""

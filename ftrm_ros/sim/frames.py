@@ -1,0 +1,42 @@
+"""What the engine hands out: a block's outputs as arrays (``Frame``), and what a block boundary did."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ftrm_ros.model.errors import ParameterError
+
+
+@dataclass(frozen=True)
+class Frame:
+    """Every published quantity after each step of one block (row j: after step ``steps[j]``).
+
+    ``steps`` counts steps since the last reset (the physics time is steps · dt); the stage
+    values are the commanded motion plus the disturbance; ``drive_force`` is
+    (m_s + ρAL + M_t) s̈ + Σ (L_n/φ_n(L)) η̈_n; ``tip`` = w(L) = Σ η_n. SI units.
+    """
+
+    steps: np.ndarray               # (N,) int64
+    stage_position: np.ndarray      # s [m]
+    stage_velocity: np.ndarray      # ṡ [m/s]
+    stage_acceleration: np.ndarray  # s̈ [m/s²] (what the servo commands after the step)
+    drive_force: np.ndarray         # [N]
+    eta: np.ndarray                 # (N, num_modes) η_n [m]
+    eta_dot: np.ndarray             # (N, num_modes) η̇_n [m/s]
+    tip: np.ndarray                 # (N,) w(L) [m]
+
+    def __len__(self) -> int:
+        return int(self.steps.size)
+
+
+@dataclass
+class Boundary:
+    """What ``Engine.apply_boundary`` did."""
+
+    applied: dict[str, Any] = field(default_factory=dict)  # the changes that took effect or wait for reset
+    held: list[str] = field(default_factory=list)           # names held for the next reset
+    change_error: ParameterError | None = None
+    reset: bool = False
+    reset_error: ParameterError | None = None
