@@ -53,8 +53,11 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker
 
+from ftrm_ros.bag import cdr
 from ftrm_ros.model.errors import ParameterError
+from ftrm_ros.model.stability import is_large_deflection
 from ftrm_ros.sim.engine import Engine
+from ftrm_ros.sim.frames import Frame
 from ftrm_ros.sim.parameters import SPEC_BY_NAME, SPECS
 from ftrm_ros.sim.reference import MAX_TRAJECTORY_BYTES, MAX_TRAJECTORY_POINTS, InputError, reference_from_message
 
@@ -81,6 +84,8 @@ OVERRUN_S = 0.002
 #: Valid inputs kept between two step boundaries (a 10 kHz flood brings ~10 per 1 ms step).
 MAX_INPUTS_PER_STEP = 1000
 FAST_BUDGET_S = 0.02
+#: Simulated time of one block as fast as possible while no input can arrive.
+FAST_BLOCK_S = 0.1
 #: Messages waiting for the publisher thread (~25 ms of output at 1 kHz): past this the oldest
 #: are dropped and counted (real time: live streams stay fresh, latency bounded), or the physics
 #: thread waits for room (as fast as possible, where no message may be lost).
@@ -491,55 +496,47 @@ class SimNode(Node):
         """
         eng = self.engine
         moved = False
-        error = None
         with self._queue_lock:
             changes, self._queued_params = self._queued_params, {}
             reset, self._queued_reset = self._queued_reset, False
             references, self._queued_references = self._queued_references, []
             pause, self._queued_pause = self._queued_pause, None
-            if changes:
-                # Under the lock: a parameter callback checking a new value must see these either
-                # still queued or already in the engine (its pending reset values), never neither.
-                try:
-                    held = eng.apply(changes)
-                except ParameterError as err:  # validated when set; defensive only
-                    error = err
+            before_ns = self.now_ns
+            # Under the lock: a parameter callback checking a new value must see these either
+            # still queued or already in the engine (its pending reset values), never neither.
+            # ``apply_boundary`` is the order re-simulation replays: changes, reset, newest input.
+            done = eng.apply_boundary(changes, reset, references[-1][2] if references else None)
         if pause is not None and pause != self.paused:
             self.paused = pause
             self._anchor()
             self._rtf_window.clear()  # the recent real-time factor must not span the pause
             moved = True
         if changes:
-            if error is not None:
-                self.get_logger().error(f"could not apply parameters: {error}")
+            if done.change_error is not None:
+                self.get_logger().error(f"could not apply parameters: {done.change_error}")
             else:
                 self._record_parameters(changed=changes)
-                if held:
-                    self.get_logger().info(f"{held} take effect at the next reset")
+                if done.held:
+                    self.get_logger().info(f"{done.held} take effect at the next reset")
                 if "sim.realtime_factor" in changes or "sim.publish_rate" in changes:
                     self._anchor()
                     moved = True
                 if any(n.startswith(("disturbance.", "stability.")) for n in changes):
                     self._publish_margins()
-        if reset:
-            before_ns = self.now_ns
-            try:
-                eng.reset()
-            except ParameterError as err:
-                self.get_logger().error(f"reset failed, state kept: {err} (the pending value stays pending: "
-                                        "set it again to a value that builds)")
-            else:
-                self._time_offset_ns = before_ns
-                self._record(self.topic_events, String(data="reset"))
-                self._anchor()
-                self._publish_margins()
-                moved = True
+        if done.reset_error is not None:
+            self.get_logger().error(f"reset failed, state kept: {done.reset_error} (the pending value stays "
+                                    "pending: set it again to a value that builds)")
+        elif done.reset:
+            self._time_offset_ns = before_ns
+            self._record(self.topic_events, String(data="reset"))
+            self._anchor()
+            self._publish_margins()
+            moved = True
         if references:
             # Every input received since the last boundary is recorded here (so the file holds
             # all of them); the newest takes effect, as re-simulation replays it.
             for kind, msg, _ in references:
                 self._record(self.topic_setpoint if kind == "setpoint" else self.topic_trajectory, msg)
-            eng.set_reference(references[-1][2])
         return moved
 
     def _run_loop(self) -> None:
@@ -596,11 +593,11 @@ class SimNode(Node):
             # real time at the next tick, instead of one tick computing for minutes.
             while eng.step_index < due and not self.done and not self._stop.is_set() \
                     and time.monotonic() - start < FAST_BUDGET_S:
-                if not self._one_step(every):
+                if not self._run_block(due - eng.step_index, every, one_period=True):
                     break
         else:
             while time.monotonic() - start < FAST_BUDGET_S and not self.done and not self._stop.is_set():
-                if not self._one_step(every):
+                if not self._run_block(self._fast_block_steps(), every, one_period=False):
                     break
         if rtf > 0:  # the share of this tick's real time spent publishing directly
             span = (eng.step_index - first_step) * eng.dt / rtf
@@ -617,34 +614,74 @@ class SimNode(Node):
         wake = self._anchor_wall + (next_step - self._anchor_step) * eng.dt / rtf
         return min(max(wake - time.monotonic(), 0.0), 0.02)
 
-    def _one_step(self, every: int) -> bool:
-        """Apply what is due at this boundary, then one step; False (and no step) if re-anchored."""
+    def _fast_block_steps(self) -> int:
+        """Steps of the next block as fast as possible: ``FAST_BLOCK_S`` of simulated time while no
+        input can arrive (no publisher matched on the input topics, nothing queued), else one."""
+        with self._queue_lock:
+            queued = bool(self._queued_params or self._queued_reset or self._queued_references
+                          or self._queued_pause is not None)
+        if queued or self.count_publishers(self.topic_setpoint) or self.count_publishers(self.topic_trajectory):
+            return 1
+        return max(1, int(FAST_BLOCK_S / self.engine.dt))
+
+    def _run_block(self, limit: int, every: int, one_period: bool) -> int:
+        """Apply what is due at this boundary, then advance one block of at most ``limit`` steps
+        (ending at the next publish step when ``one_period``, and at ``sim.duration``) and emit
+        its outputs; returns the steps run (0, and no step, if re-anchored)."""
         eng = self.engine
         if self._apply_boundary():
-            return False
-        eng.step()
-        k = eng.step_index
-        now = self.now_ns
-        if k % every == 0:
-            self._publish_streams(now)
-        if self._due(now, MARKER_RATE_HZ):
-            self._publish_marker(now)
-        if self._due(now, MARGINS_RATE_HZ):
-            self._publish_margins()
-        if self._due(now, DIAGNOSTICS_RATE_HZ):
-            self._publish_diagnostics(now)
-        duration = eng.config["sim.duration"]
-        if duration > 0 and now >= int(round(duration * 1e9)):
+            return 0
+        steps = max(1, limit)
+        if one_period:
+            steps = min(steps, every - eng.step_index % every)
+        duration_ns = int(round(eng.config["sim.duration"] * 1e9))
+        if duration_ns > 0:
+            steps = max(1, min(steps, -(-(duration_ns - self.now_ns) // self._dt_ns)))
+        frame = eng.advance(steps)
+        self._emit(frame, every)
+        if duration_ns > 0 and self.now_ns >= duration_ns:
             self.done = True
-        return True
+        return steps
 
-    def _due(self, now_ns: int, rate_hz: float) -> bool:
-        period = int(round(1e9 / rate_hz))
-        return now_ns % period < self.dt_ns
+    def _emit(self, frame: Frame, every: int) -> None:
+        """Hand a block's outputs to the sinks (DDS publishers, the recording), in step order."""
+        now = self._time_offset_ns + frame.steps * self._dt_ns
+        streams = np.flatnonzero(frame.steps % every == 0)
+        marker, margins, diagnostics = (np.flatnonzero(now % int(round(1e9 / rate)) < self._dt_ns)
+                                        for rate in (MARKER_RATE_HZ, MARGINS_RATE_HZ, DIAGNOSTICS_RATE_HZ))
+        if not (marker.size or margins.size or diagnostics.size):
+            if streams.size:
+                self._publish_streams(frame, streams, now[streams])
+            return
+        # Rare messages in between: publish in step order, each after the streams of its step.
+        rare = sorted({int(j) for j in (*marker, *margins, *diagnostics)})
+        start = 0
+        for j in rare:
+            upto = streams[(streams >= start) & (streams <= j)]
+            if upto.size:
+                self._publish_streams(frame, upto, now[upto])
+            start = j + 1
+            if j in marker:
+                self._publish_marker(int(now[j]), frame.eta[j], float(frame.stage_position[j]))
+            if j in margins:
+                self._publish_margins(int(now[j]))
+            if j in diagnostics:
+                self._publish_diagnostics(int(now[j]), float(frame.tip[j]))
+        rest = streams[streams >= start]
+        if rest.size:
+            self._publish_streams(frame, rest, now[rest])
 
     # -- publishing -----------------------------------------------------------------------------
-    def _publish(self, pub, topic: str, msg) -> None:
-        """Publish (directly, or through the ``Outbox`` while the middleware is slow) and record.
+    def _publish(self, pub, topic: str, msg, at_ns: int | None = None) -> None:
+        """Publish ``msg`` (``_send``) and record it at ``at_ns`` (default: now), serialised once."""
+        data = msg if self.recorder is None else serialize_message(msg)
+        self._send(pub, data)
+        if self.recorder is not None:
+            self.recorder.write(topic, data, max(self.now_ns if at_ns is None else at_ns, 1))
+
+    def _send(self, pub, data) -> None:
+        """Publish a message or its CDR bytes, directly or through the ``Outbox`` while the
+        middleware is slow.
 
         Publishing is done in place while it is healthy (handing every message to another
         thread cost ~5 points of a core at 1 kHz and 15 % of the fast mode, measured). When the
@@ -653,28 +690,25 @@ class SimNode(Node):
         slower until its lease expires), publishing goes to the outbox for ``DIVERT_S``, so the
         loop keeps real time; the outbox drops its oldest messages past its
         capacity (counted) in real time, and makes the loop wait as fast as possible. The order of
-        messages is kept: publishing goes direct again only once the outbox is idle. When
-        recording, each message is serialised once and the same bytes are published and recorded.
+        messages is kept: publishing goes direct again only once the outbox is idle.
         """
         if self._publish_direct:  # decided once a tick by the physics thread (``_choose_publishing``)
-            data = None if self.recorder is None else serialize_message(msg)
             start = time.perf_counter()
             try:
-                pub.publish(msg if data is None else data)
+                pub.publish(data)
             except Exception:  # noqa: BLE001 - re-raised unless the context is down
                 if self.context.ok():
                     raise
                 # SIGINT/SIGTERM shut the context down mid-step: nobody can receive this any
-                # more, but the step is counted, so it is still recorded (below) and the loop
-                # ends at its next check of the context.
+                # more, but the step is counted, so it is still recorded and the loop ends at its
+                # next check of the context.
             self._tick_publish_s += time.perf_counter() - start
         else:
-            data = serialize_message(msg)
+            if not isinstance(data, bytes):
+                data = serialize_message(data)
             on_loop = threading.current_thread() is getattr(self, "_loop", None)
             self.outbox.put(pub, data, droppable=pub in self._stream_publishers, block=not self._realtime,
                             kick=not on_loop or self.paused)
-        if data is not None and self.recorder is not None:
-            self.recorder.write(topic, data, max(self.now_ns, 1))
 
     def _choose_publishing(self) -> None:
         """Direct or through the outbox, for this tick (physics thread; see ``_publish``)."""
@@ -686,48 +720,48 @@ class SimNode(Node):
             return
         self._publish_direct = (not self._realtime or time.monotonic() >= self._divert_until) and outbox.idle
 
-    def _stream_messages(self):
-        """The high-rate messages, built once and refilled every publish (cheaper than new ones)."""
-        if getattr(self, "_streams", None) is None:
-            defl = Vector3Stamped()
-            defl.header.frame_id = "stage"
-            pos = PointStamped()
-            pos.header.frame_id = "world"
-            joints = JointState(name=["stage"])
-            self._streams = (defl, pos, joints, _multiarray(self.engine.state[:, 0], "mode"), Clock())
-        return self._streams
+    def _publish_streams(self, frame: Frame, rows: np.ndarray, now: np.ndarray) -> None:
+        """The high-rate topics at ``rows`` of ``frame``, stamped ``now`` [ns]: CDR bytes built for
+        all rows at once (``ftrm_ros.bag.cdr``), published and recorded as the same bytes. As
+        fast as possible a topic nobody subscribes to is not published (it is still recorded)."""
+        w = frame.tip[rows]
+        s = frame.stage_position[rows]
+        zeros = np.zeros(rows.size)
+        topics = [(self.pub_deflection, self.topic_deflection, cdr.vector3_stamped(now, zeros, w, zeros, "stage")),
+                  (self.pub_position, self.topic_position,
+                   cdr.point_stamped(now, np.full(rows.size, self.engine.modal.beam.length), s + w, zeros, "world")),
+                  (self.pub_joints, self.topic_joints,
+                   cdr.joint_state(now, ("stage",), s[:, None], frame.stage_velocity[rows][:, None],
+                                   frame.drive_force[rows][:, None])),
+                  (self.pub_modes, self.topic_modes, cdr.float64_multiarray(frame.eta[rows], "mode"))]
+        if self.engine.config["sim.publish_clock"]:
+            topics.append((self.pub_clock, "/clock", cdr.clock(now)))
+        if self.recorder is not None:
+            self._record_rows([(topic, data) for _, topic, data in topics], np.maximum(now, 1))
+        wanted = [(pub, data) for pub, _, data in topics if self._realtime or pub.get_subscription_count()]
+        for j in range(rows.size):
+            for pub, data in wanted:
+                self._send(pub, data[j].tobytes())
 
-    def _publish_streams(self, now: int) -> None:
-        eng = self.engine
-        defl, pos, joints, modes, clock = self._stream_messages()
-        sec, nanosec = divmod(now, 1_000_000_000)
-        w = eng.tip_deflection
-        s, sd, _ = eng.stage()
-        for header in (defl.header, pos.header, joints.header):
-            header.stamp.sec, header.stamp.nanosec = sec, nanosec
-        defl.vector.y = w
-        self._publish(self.pub_deflection, self.topic_deflection, defl)
-        pos.point.x, pos.point.y = eng.modal.beam.length, s + w
-        self._publish(self.pub_position, self.topic_position, pos)
-        joints.position, joints.velocity, joints.effort = [s], [sd], [eng.drive_force()]
-        self._publish(self.pub_joints, self.topic_joints, joints)
-        tips = eng.state[:, 0]
-        if modes.layout.dim[0].size != tips.size:
-            modes.layout.dim[0].size = modes.layout.dim[0].stride = int(tips.size)
-        modes.data = tips.tolist()
-        self._publish(self.pub_modes, self.topic_modes, modes)
-        if eng.config["sim.publish_clock"]:
-            clock.clock.sec, clock.clock.nanosec = sec, nanosec
-            self._publish(self.pub_clock, "/clock", clock)
+    def _record_rows(self, topics: list, log_times: np.ndarray) -> None:
+        """Record CDR rows of several topics, all at ``log_times``: as whole batches where the
+        recorder takes them (it writes in log-time order), else message by message in step order."""
+        write_rows = getattr(self.recorder, "write_rows", None)
+        if write_rows is not None:
+            for topic, rows in topics:
+                write_rows(topic, rows, log_times)
+            return
+        for j, t in enumerate(log_times.tolist()):
+            for topic, rows in topics:
+                self.recorder.write(topic, rows[j].tobytes(), t)
 
-    def _publish_marker(self, now: int) -> None:
+    def _publish_marker(self, now: int, eta: np.ndarray, stage_position: float) -> None:
         eng = self.engine
         if self._shape_cache_version != eng.margins_version:
             self._marker_x = np.linspace(0.0, eng.modal.beam.length, MARKER_POINTS)
             self._marker_shape = eng.modal.shape_ratio(self._marker_x)  # (n, points)
             self._shape_cache_version = eng.margins_version
-        s, _, _ = eng.stage()
-        w = self._marker_shape.T @ eng.state[:, 0]
+        w = self._marker_shape.T @ eta
         marker = Marker()
         marker.header.stamp, marker.header.frame_id = stamp(now), "world"
         marker.ns, marker.id = "ftrm_beam", 0
@@ -735,12 +769,12 @@ class SimNode(Node):
         marker.pose.orientation.w = 1.0
         marker.scale.x = 0.005
         marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.2, 0.6, 1.0, 1.0
-        marker.points = [Point(x=float(x), y=float(s + wi), z=0.0) for x, wi in zip(self._marker_x, w)]
-        self._publish(self.pub_marker, self.pub_marker.topic_name, marker)
+        marker.points = [Point(x=float(x), y=float(stage_position + wi), z=0.0) for x, wi in zip(self._marker_x, w)]
+        self._publish(self.pub_marker, self.pub_marker.topic_name, marker, now)
 
-    def _publish_margins(self) -> None:
+    def _publish_margins(self, at_ns: int | None = None) -> None:
         msg = _multiarray(self.engine.margins.margin, "mode")
-        self._publish(self.pub_margins, self.pub_margins.topic_name, msg)
+        self._publish(self.pub_margins, self.pub_margins.topic_name, msg, at_ns)
 
     def run_realtime_factor(self) -> float:
         """Simulated time over the wall time spent running (pauses excluded), since start-up."""
@@ -753,7 +787,7 @@ class SimNode(Node):
         (w0, s0), (w1, s1) = self._rtf_window[max(0, len(self._rtf_window) - 100)], self._rtf_window[-1]
         return (s1 - s0) * 1e-9 / (w1 - w0) if w1 > w0 else 0.0
 
-    def _publish_diagnostics(self, now: int) -> None:
+    def _publish_diagnostics(self, now: int, tip: float) -> None:
         eng = self.engine
         mg = eng.margins
         tolerance = eng.config["stability.tolerance"]
@@ -768,7 +802,7 @@ class SimNode(Node):
                 ("amplification", mg.amplification[n]), ("predicted_amplitude [m]", mg.predicted_amplitude[n]))]
             st.values.append(KeyValue(key="criterion", value=mg.criterion))
             statuses.append(st)
-        large = eng.large_deflection
+        large = is_large_deflection(tip, eng.modal.beam.length)
         recent_overruns = self.overruns - self._overruns_reported
         self._overruns_reported = self.overruns
         late = recent_overruns > 0 or self.lost_real_time_s > self._lost_reported
@@ -791,7 +825,7 @@ class SimNode(Node):
         values = {"achieved_realtime_factor": f"{self.achieved_realtime_factor():.4f}",
                   "step_overruns": str(self.overruns), "lost_real_time [s]": f"{self.lost_real_time_s:.3f}",
                   "simulation_time [s]": f"{now * 1e-9:.3f}",
-                  "tip_deflection_over_length": f"{abs(eng.tip_deflection) / eng.modal.beam.length:.4f}",
+                  "tip_deflection_over_length": f"{abs(tip) / eng.modal.beam.length:.4f}",
                   "large_deflection": str(large).lower(), "rejected_inputs": str(self.rejected_inputs),
                   "dropped_inputs": str(self.dropped_inputs),
                   "publishing_diverted": str(self.diverted),
@@ -804,7 +838,7 @@ class SimNode(Node):
         sim.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray(status=statuses + [sim])
         msg.header.stamp = stamp(now)
-        self._publish(self.pub_diagnostics, "/diagnostics", msg)
+        self._publish(self.pub_diagnostics, "/diagnostics", msg, now)
 
     # -- shutdown -------------------------------------------------------------------------------
     def close(self) -> None:

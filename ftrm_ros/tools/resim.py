@@ -111,22 +111,26 @@ def resimulate(path: str | Path) -> Comparison:
         recorded[stamp_ns].append(w)
     compared, worst, identical = 0, 0.0, True
     now = 0
+    events = sorted(set(run.changes) | run.resets | set(run.inputs))
     while now <= end_ns:
-        if now in run.changes:
-            engine.apply(run.changes[now])
-        if now in run.resets:
-            engine.reset()
+        # At each boundary, the node's order (``Engine.apply_boundary``); the newest input wins.
+        inputs = run.inputs.get(now)
+        done = engine.apply_boundary(run.changes.get(now), now in run.resets,
+                                     reference_from_message(*inputs[-1]) if inputs else None)
+        if done.reset:
             offset_ns, dt_ns = now, int(round(engine.dt * 1e9))
-        if now in run.inputs:  # all inputs received before this boundary; the newest takes effect
-            kind, msg = run.inputs[now][-1]
-            engine.set_reference(reference_from_message(kind, msg))
-        engine.step()
-        now = offset_ns + engine.step_index * dt_ns
-        for w in recorded.get(now, ()):
-            compared += 1
-            diff = abs(engine.tip_deflection - w)
-            worst = max(worst, diff)
-            identical &= engine.tip_deflection == w
+        # Then one block up to the next recorded event (or the end): the engine gives the same
+        # bits however a run is cut, so the node's own blocks need not be known.
+        upcoming = next((e for e in events if e > now), end_ns + dt_ns)
+        steps = max(1, -(-(min(upcoming, end_ns + dt_ns) - now) // dt_ns))
+        frame = engine.advance(steps)
+        stamps = offset_ns + frame.steps * dt_ns
+        for stamp_ns, w in zip(stamps.tolist(), frame.tip.tolist()):
+            for recorded_w in recorded.get(stamp_ns, ()):
+                compared += 1
+                worst = max(worst, abs(w - recorded_w))
+                identical &= w == recorded_w
+        now = int(stamps[-1])
     return Comparison(compared, worst, identical, run.truncated)
 
 
