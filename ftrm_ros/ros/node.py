@@ -85,7 +85,7 @@ OVERRUN_S = 0.002
 MAX_INPUTS_PER_STEP = 1000
 FAST_BUDGET_S = 0.02
 #: Simulated time of one block as fast as possible while no input can arrive.
-FAST_BLOCK_S = 0.1
+FAST_BLOCK_S = 1.0
 #: Messages waiting for the publisher thread (~25 ms of output at 1 kHz): past this the oldest
 #: are dropped and counted (real time: live streams stay fresh, latency bounded), or the physics
 #: thread waits for room (as fast as possible, where no message may be lost).
@@ -644,38 +644,62 @@ class SimNode(Node):
         return steps
 
     def _emit(self, frame: Frame, every: int) -> None:
-        """Hand a block's outputs to the sinks (DDS publishers, the recording), in step order."""
+        """Hand a block's outputs to the sinks, in step order: the DDS publishers and the recording.
+
+        The high-rate topics (every ``every`` steps) become CDR rows for the whole block at once
+        (``ftrm_ros.bag.cdr``) and go to the recorder as batches; markers, margins and diagnostics
+        are built at their own steps. As fast as possible, nothing is published on a topic that no
+        subscriber matches (a latched margins message is republished only when it changes).
+        """
         now = self._time_offset_ns + frame.steps * self._dt_ns
-        streams = np.flatnonzero(frame.steps % every == 0)
-        marker, margins, diagnostics = (np.flatnonzero(now % int(round(1e9 / rate)) < self._dt_ns)
-                                        for rate in (MARKER_RATE_HZ, MARGINS_RATE_HZ, DIAGNOSTICS_RATE_HZ))
-        if not (marker.size or margins.size or diagnostics.size):
-            if streams.size:
-                self._publish_streams(frame, streams, now[streams])
-            return
-        # Rare messages in between: publish in step order, each after the streams of its step.
-        rare = sorted({int(j) for j in (*marker, *margins, *diagnostics)})
-        start = 0
-        for j in rare:
-            upto = streams[(streams >= start) & (streams <= j)]
-            if upto.size:
-                self._publish_streams(frame, upto, now[upto])
-            start = j + 1
-            if j in marker:
-                self._publish_marker(int(now[j]), frame.eta[j], float(frame.stage_position[j]))
-            if j in margins:
-                self._publish_margins(int(now[j]))
-            if j in diagnostics:
-                self._publish_diagnostics(int(now[j]), float(frame.tip[j]))
-        rest = streams[streams >= start]
-        if rest.size:
-            self._publish_streams(frame, rest, now[rest])
+        rows = np.flatnonzero(frame.steps % every == 0)
+        rare = sorted((int(j), kind) for kind, rate in (("marker", MARKER_RATE_HZ), ("margins", MARGINS_RATE_HZ),
+                                                       ("diagnostics", DIAGNOSTICS_RATE_HZ))
+                      for j in np.flatnonzero(now % int(round(1e9 / rate)) < self._dt_ns))
+        rec = self.recorder
+        wanted = rows.size and (rec is not None or self._realtime
+                                or any(pub.get_subscription_count() for pub in self._stream_publishers))
+        streams = self._stream_rows(frame, rows, now[rows]) if wanted else []
+        live = [(pub, data) for pub, _, data in streams if self._realtime or pub.get_subscription_count()]
+        bulk = rec is not None and hasattr(rec, "write_rows")
+        if bulk:
+            log_times = np.maximum(now[rows], 1)
+            for _, topic, data in streams:
+                rec.write_rows(topic, data, log_times)
+        per_row = bool(live) or (rec is not None and not bulk)
+        i = 0
+        for j, kind in [*rare, (len(frame), None)]:
+            if per_row:
+                while i < rows.size and rows[i] <= j:
+                    if rec is not None and not bulk:
+                        for _, topic, data in streams:
+                            rec.write(topic, data[i].tobytes(), max(int(now[rows[i]]), 1))
+                    for pub, data in live:
+                        self._send(pub, data[i].tobytes())
+                    i += 1
+            if kind is not None:
+                self._publish_rare(kind, frame, j, int(now[j]))
+
+    def _publish_rare(self, kind: str, frame: Frame, j: int, now: int) -> None:
+        pub = {"marker": self.pub_marker, "margins": self.pub_margins, "diagnostics": self.pub_diagnostics}[kind]
+        send = self._realtime or pub.get_subscription_count() > 0
+        if not send and self.recorder is None:
+            return  # as fast as possible with nobody listening (latched margins stay current: they
+            # are published whenever they change, ``_apply_boundary``)
+        if kind == "marker":
+            self._publish_marker(now, frame.eta[j], float(frame.stage_position[j]), send)
+        elif kind == "margins":
+            self._publish_margins(now, send)
+        else:
+            self._publish_diagnostics(now, float(frame.tip[j]), send)
 
     # -- publishing -----------------------------------------------------------------------------
-    def _publish(self, pub, topic: str, msg, at_ns: int | None = None) -> None:
-        """Publish ``msg`` (``_send``) and record it at ``at_ns`` (default: now), serialised once."""
+    def _publish(self, pub, topic: str, msg, at_ns: int | None = None, send: bool = True) -> None:
+        """Publish ``msg`` (``_send``, unless not ``send``) and record it at ``at_ns`` (default:
+        now), serialised once."""
         data = msg if self.recorder is None else serialize_message(msg)
-        self._send(pub, data)
+        if send:
+            self._send(pub, data)
         if self.recorder is not None:
             self.recorder.write(topic, data, max(self.now_ns if at_ns is None else at_ns, 1))
 
@@ -720,10 +744,9 @@ class SimNode(Node):
             return
         self._publish_direct = (not self._realtime or time.monotonic() >= self._divert_until) and outbox.idle
 
-    def _publish_streams(self, frame: Frame, rows: np.ndarray, now: np.ndarray) -> None:
-        """The high-rate topics at ``rows`` of ``frame``, stamped ``now`` [ns]: CDR bytes built for
-        all rows at once (``ftrm_ros.bag.cdr``), published and recorded as the same bytes. As
-        fast as possible a topic nobody subscribes to is not published (it is still recorded)."""
+    def _stream_rows(self, frame: Frame, rows: np.ndarray, now: np.ndarray) -> list:
+        """(publisher, topic, CDR rows) of the high-rate topics at ``rows`` of ``frame``, stamped
+        ``now`` [ns]: published and recorded as the same bytes."""
         w = frame.tip[rows]
         s = frame.stage_position[rows]
         zeros = np.zeros(rows.size)
@@ -736,45 +759,33 @@ class SimNode(Node):
                   (self.pub_modes, self.topic_modes, cdr.float64_multiarray(frame.eta[rows], "mode"))]
         if self.engine.config["sim.publish_clock"]:
             topics.append((self.pub_clock, "/clock", cdr.clock(now)))
-        if self.recorder is not None:
-            self._record_rows([(topic, data) for _, topic, data in topics], np.maximum(now, 1))
-        wanted = [(pub, data) for pub, _, data in topics if self._realtime or pub.get_subscription_count()]
-        for j in range(rows.size):
-            for pub, data in wanted:
-                self._send(pub, data[j].tobytes())
+        return topics
 
-    def _record_rows(self, topics: list, log_times: np.ndarray) -> None:
-        """Record CDR rows of several topics, all at ``log_times``: as whole batches where the
-        recorder takes them (it writes in log-time order), else message by message in step order."""
-        write_rows = getattr(self.recorder, "write_rows", None)
-        if write_rows is not None:
-            for topic, rows in topics:
-                write_rows(topic, rows, log_times)
-            return
-        for j, t in enumerate(log_times.tolist()):
-            for topic, rows in topics:
-                self.recorder.write(topic, rows[j].tobytes(), t)
-
-    def _publish_marker(self, now: int, eta: np.ndarray, stage_position: float) -> None:
+    def _publish_marker(self, now: int, eta: np.ndarray, stage_position: float, send: bool = True) -> None:
         eng = self.engine
         if self._shape_cache_version != eng.margins_version:
             self._marker_x = np.linspace(0.0, eng.modal.beam.length, MARKER_POINTS)
             self._marker_shape = eng.modal.shape_ratio(self._marker_x)  # (n, points)
             self._shape_cache_version = eng.margins_version
-        w = self._marker_shape.T @ eta
-        marker = Marker()
-        marker.header.stamp, marker.header.frame_id = stamp(now), "world"
-        marker.ns, marker.id = "ftrm_beam", 0
-        marker.type, marker.action = Marker.LINE_STRIP, Marker.ADD
-        marker.pose.orientation.w = 1.0
-        marker.scale.x = 0.005
-        marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.2, 0.6, 1.0, 1.0
-        marker.points = [Point(x=float(x), y=float(stage_position + wi), z=0.0) for x, wi in zip(self._marker_x, w)]
-        self._publish(self.pub_marker, self.pub_marker.topic_name, marker, now)
+            marker = Marker()
+            marker.header.frame_id = "world"
+            marker.ns, marker.id = "ftrm_beam", 0
+            marker.type, marker.action = Marker.LINE_STRIP, Marker.ADD
+            marker.pose.orientation.w = 1.0
+            marker.scale.x = 0.005
+            marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.2, 0.6, 1.0, 1.0
+            marker.points = [Point(x=float(x), y=0.0, z=0.0) for x in self._marker_x]
+            self._marker = marker  # built once, its stamp and points' y refilled each time
+        marker = self._marker
+        marker.header.stamp = stamp(now)
+        for point, wi in zip(marker.points, (stage_position + self._marker_shape.T @ eta).tolist()):
+            point.y = wi
+        self._publish(self.pub_marker, self.pub_marker.topic_name, marker, now, send)
 
-    def _publish_margins(self, at_ns: int | None = None) -> None:
+    def _publish_margins(self, at_ns: int | None = None, send: bool = True) -> None:
         msg = _multiarray(self.engine.margins.margin, "mode")
-        self._publish(self.pub_margins, self.pub_margins.topic_name, msg, at_ns)
+        self._publish(self.pub_margins, self.pub_margins.topic_name, msg, at_ns, send)
+
 
     def run_realtime_factor(self) -> float:
         """Simulated time over the wall time spent running (pauses excluded), since start-up."""
@@ -787,7 +798,7 @@ class SimNode(Node):
         (w0, s0), (w1, s1) = self._rtf_window[max(0, len(self._rtf_window) - 100)], self._rtf_window[-1]
         return (s1 - s0) * 1e-9 / (w1 - w0) if w1 > w0 else 0.0
 
-    def _publish_diagnostics(self, now: int, tip: float) -> None:
+    def _publish_diagnostics(self, now: int, tip: float, send: bool = True) -> None:
         eng = self.engine
         mg = eng.margins
         tolerance = eng.config["stability.tolerance"]
@@ -838,7 +849,7 @@ class SimNode(Node):
         sim.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray(status=statuses + [sim])
         msg.header.stamp = stamp(now)
-        self._publish(self.pub_diagnostics, "/diagnostics", msg, now)
+        self._publish(self.pub_diagnostics, "/diagnostics", msg, now, send)
 
     # -- shutdown -------------------------------------------------------------------------------
     def close(self) -> None:

@@ -205,16 +205,15 @@ class Engine:
         dt, first = self.dt, self.step_index
         c = self.config
         if c["motion.profile"] == "constant_acceleration":  # s̈0 = a, no servo: no call per step
+            # v += a dt and s += v dt + ½ a dt² step after step, as running sums (np.cumsum adds in
+            # order, so these are the loop's own roundings, whatever the block).
             a = float(c["motion.acceleration"])
-            acc = [a] * steps
-            position, velocity = self.stage_position0, self.stage_velocity0
-            positions, velocities = [], []
-            for _ in range(steps):
-                position += velocity * dt + 0.5 * a * dt * dt
-                velocity += a * dt
-                positions.append(position)
-                velocities.append(velocity)
-            self.stage_position0, self.stage_velocity0 = position, velocity
+            acc = np.full(steps, a)
+            velocities = np.cumsum(np.concatenate(([self.stage_velocity0], np.full(steps, a * dt))))
+            increments = velocities[:-1] * dt + 0.5 * a * dt * dt
+            positions = np.cumsum(np.concatenate(([self.stage_position0], increments)))[1:]
+            velocities = velocities[1:]
+            self.stage_position0, self.stage_velocity0 = float(positions[-1]), float(velocities[-1])
             self.step_index = first + steps
             after = acc
         else:
