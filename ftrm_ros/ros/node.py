@@ -299,6 +299,9 @@ class SimNode(Node):
         self._active_wall_s = 0.0
         self._setup_interfaces()
         self._shape_cache_version = -1
+        self._first_step_wall: float | None = None  # monotonic time of the first and last block
+        self._last_step_wall: float | None = None
+        self._close_recording_s = 0.0
         self.recorder = None
         path = initial["record.path"]
         if path:
@@ -637,8 +640,11 @@ class SimNode(Node):
         duration_ns = int(round(eng.config["sim.duration"] * 1e9))
         if duration_ns > 0:
             steps = max(1, min(steps, -(-(duration_ns - self.now_ns) // self._dt_ns)))
+        if self._first_step_wall is None:
+            self._first_step_wall = time.monotonic()
         frame = eng.advance(steps)
         self._emit(frame, every)
+        self._last_step_wall = time.monotonic()
         if duration_ns > 0 and self.now_ns >= duration_ns:
             self.done = True
         return steps
@@ -860,7 +866,9 @@ class SimNode(Node):
         if getattr(self, "outbox", None) is not None:
             self.outbox.close()
         if self.recorder is not None:
+            start = time.monotonic()
             self.recorder.close()
+            self._close_recording_s = time.monotonic() - start
 
     def destroy_node(self):
         self.close()
@@ -883,6 +891,10 @@ class SimNode(Node):
             (self.outbox.errors, f"{self.outbox.errors} failed ({self.outbox.last_error})")) if count]
         if parts:
             lines.append("publishing: " + ", ".join(parts))
+        if self._first_step_wall is not None and self._last_step_wall is not None:
+            wall = self._last_step_wall - self._first_step_wall + self._close_recording_s
+            lines.append(f"wall time of the run, first step to last, plus closing the recording: {wall:.3f} s"
+                         + (f" ({self.now_ns * 1e-9 / wall:.1f}x real time)" if wall > 0 else ""))
         if self.recorder is not None:
             r = self.recorder
             lines.append(f"recorded {r.messages_written} messages to {r.path}"
