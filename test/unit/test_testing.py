@@ -32,7 +32,9 @@ def test_ids_held_by_another_process_are_never_given_out_and_old_ones_are_releas
         assert len(theirs) == 5 and all(1 <= d <= testing.MAX_DOMAIN_ID for d in theirs)
         ours = [testing.reserve_domain_id() for _ in range(testing.MAX_HELD_DOMAINS + 4)]
         assert not theirs & set(ours)
-        assert len(set(ours)) == len(ours)  # no id comes back while it is among the newest
+        held_window = testing.MAX_HELD_DOMAINS
+        for i, domain in enumerate(ours):  # an id comes back only once 16 newer ones were taken
+            assert domain not in ours[max(0, i - held_window + 1):i], (i, ours)
         held = list(testing._held_domains)
         assert held[-testing.MAX_HELD_DOMAINS:] == ours[-testing.MAX_HELD_DOMAINS:]
         assert len(held) == testing.MAX_HELD_DOMAINS
