@@ -6,19 +6,22 @@ the interface; the physics is all in ``ftrm_ros.model``.
 
 Real-time loop. A dedicated physics thread wakes at the wall time of each publish step (at least
 every 20 ms), works out how many steps of the fixed dt grid are due (simulated time =
-realtime_factor × wall time since the last anchor) and runs them, publishing every message whose
-time has come on the simulation clock; so the run is deterministic whatever the wake-up jitter,
-and a late wake-up catches up instead of drifting. One that had to catch up more than one publish
-period counts as an overrun; if the loop ever falls more than 0.25 s behind, the anchor is moved
-(real time is lost, counted, and reported) rather than bursting. With realtime_factor 0 it runs
-flat out. The rclpy executor (main thread) serves parameters, services and input topics; their
-callbacks only validate and queue, under a lock. This split was measured (BENCHMARKS.md): a
-1 kHz executor timer costs more CPU than the physics and publishing together.
+realtime_factor × wall time since the last anchor) and runs them in blocks of one publish period
+(``Engine.advance``), handing each block's frame to the sinks (``_emit``: DDS publishers and the
+recording); so the run is deterministic whatever the wake-up jitter, and a late wake-up catches up
+instead of drifting. One that had to catch up more than one publish period counts as an overrun;
+if the loop ever falls more than 0.25 s behind, the anchor is moved (real time is lost, counted,
+and reported) rather than bursting. With realtime_factor 0 it runs flat out, in blocks of
+``FAST_BLOCK_S`` of simulated time while no input can arrive. The rclpy executor (main thread)
+serves parameters, services and input topics; their callbacks only validate and queue, under a
+lock. This split was measured (BENCHMARKS.md): a 1 kHz executor timer costs more CPU than the
+physics and publishing together.
 
-Step boundary order (also what re-simulation replays): a queued pause/resume, queued parameter
-changes, then a queued ``reset``, then the newest setpoint/trajectory, then one physics step. Every stamped message
-carries the simulation time of its step; the simulation clock keeps running across ``reset``
-(the physics' own t of Eq. 1 restarts at 0).
+Block boundary order (``Engine.apply_boundary``, which re-simulation calls too): a queued
+pause/resume, queued parameter changes, then a queued ``reset``, then the newest
+setpoint/trajectory, then the next block. Every stamped message carries the simulation time of
+its step; the simulation clock keeps running across ``reset`` (the physics' own t of Eq. 1
+restarts at 0).
 """
 from __future__ import annotations
 
