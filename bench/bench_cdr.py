@@ -22,11 +22,12 @@ CRCs, message indexes, a summary, a Metadata record; messages in log-time order)
   ``enable_data_crcs``);
 - ``foxglove``: foxglove-sdk's MCAP writer, ``Channel.log(bytes, log_time=...)`` per message
   (zstd on the calling thread: ``compression_threads=0``);
-- ``bulk``: :func:`write_bulk_mcap` below: the Message records of all streams built with numpy
-  straight from the encoders' rows and interleaved into log-time order with strided copies, cut
-  into chunks, each compressed (zstandard, level 3 as mcap's writer), its CRC taken and its
-  MessageIndex records built with numpy; Header, Schema, Channel, Chunk, Metadata, DataEnd,
-  ChunkIndex, MetadataIndex, Statistics, SummaryOffset and Footer records are written by
+- ``bulk``: :func:`write_bulk_mcap` below, i.e. :class:`ftrm_ros.bag.chunks.BulkWriter` (what
+  ``ftrm_ros.bag.writer.McapRecorder`` writes with): the Message records of all streams built
+  with numpy straight from the encoders' rows and interleaved into log-time order with strided
+  copies, cut into chunks, each compressed (zstandard, level 3 as mcap's writer), its CRC taken
+  and its MessageIndex records built with numpy; Header, Schema, Channel, Chunk, Metadata,
+  DataEnd, ChunkIndex, MetadataIndex, Statistics, SummaryOffset and Footer records are written by
   ``mcap.records``' own classes through ``mcap.data_stream.RecordBuilder``.
 
 Every run times all steps back to back; reported are messages/s (median of ``--runs``), the real
@@ -53,28 +54,11 @@ import struct
 import sys
 import tempfile
 import time
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import zstandard
 from geometry_msgs.msg import PointStamped, Vector3Stamped
-from mcap.data_stream import RecordBuilder
-from mcap.opcode import Opcode
-from mcap.records import (
-    Channel,
-    Chunk,
-    ChunkIndex,
-    DataEnd,
-    Footer,
-    Header,
-    Metadata,
-    MetadataIndex,
-    Schema,
-    Statistics,
-    SummaryOffset,
-)
 from mcap.writer import CompressionType, IndexType, Writer
 from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
@@ -82,16 +66,14 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from ftrm_ros.bag import cdr
+from ftrm_ros.bag import cdr, chunks
 from ftrm_ros.bag.writer import message_definition, offered_qos_profiles_yaml, type_description_hash
 
 TICK_NS = 1_000_000
 START_NS = 1_000_000_000          # simulated time of the first tick
 PUBLISH_OFFSET_NS = 1_750_000_000_000_000_000  # stands in for the wall clock of publish_time
 CHUNK_SIZE = 1024 * 1024
-ZSTD_LEVEL = 3                    # zstandard.compress's default, what mcap's Writer uses
 N_MODES = 5
-MAGIC = b"\x89MCAP0\r\n"
 PROFILE = "ros2"
 LIBRARY = "ftrm_ros bench_cdr bulk writer"
 METADATA = ("ftrm_ros.bench", {"what": "bench_cdr"})
@@ -277,176 +259,30 @@ def write_foxglove(path: Path, streams: list[Stream], m: Merge, data: list[bytes
         c.close()
 
 
-def _record_dtype(data_size: int) -> np.dtype:
-    """An MCAP Message record: opcode 0x05, u64 record length, u16 channel_id, u32 sequence,
-    u64 log_time, u64 publish_time, data (little-endian, packed)."""
-    return np.dtype({"names": ["opcode", "length", "channel_id", "sequence", "log_time", "publish_time", "data"],
-                     "formats": ["u1", "<u8", "<u2", "<u4", "<u8", "<u8", ("u1", (data_size,))],
-                     "offsets": [0, 1, 9, 11, 15, 23, 31], "itemsize": 31 + data_size})
-
-
-def _place(out: np.ndarray, records: np.ndarray, offsets: np.ndarray) -> int:
-    """Copy ``records`` (n, r) uint8 to ``out`` at byte ``offsets`` (ascending): one strided copy
-    per run of equally spaced offsets (a periodic mix is one run per stream), byte-wise fancy
-    indexing when runs are short. Returns the number of copies made."""
-    n, r = records.shape
-    if n == 0:
-        return 0
-    steps = np.diff(offsets)
-    cuts = np.flatnonzero(steps[1:] != steps[:-1]) + 1    # offsets[cut] ends a run
-    if cuts.shape[0] > n // 8 + 16:                       # irregular: runs too short to pay
-        out[offsets[:, None] + np.arange(r)] = records
-        return 1
-    starts = np.concatenate(([0], cuts + 1))
-    ends = np.concatenate((cuts + 1, [n]))
-    for a, b in zip(starts.tolist(), ends.tolist()):
-        if a >= b:
-            continue
-        stride = int(offsets[a + 1] - offsets[a]) if b - a > 1 else r
-        view = np.ndarray((b - a, r), dtype=np.uint8, buffer=out, offset=int(offsets[a]), strides=(stride, 1))
-        view[...] = records[a:b]
-    return len(starts)
-
-
-class _File:
-    """A binary file that keeps the CRC and position of what was written."""
-
-    def __init__(self, path: Path):
-        self.f = open(path, "wb")
-        self.position = 0
-        self.crc = 0
-
-    def write(self, data) -> None:
-        self.f.write(data)
-        self.crc = zlib.crc32(data, self.crc)
-        self.position += len(data)
-
-    def records(self, *records) -> int:
-        """Write records via mcap's own classes; returns where the first one starts."""
-        start = self.position
-        builder = RecordBuilder()
-        for record in records:
-            record.write(builder)
-        self.write(builder.end())
-        return start
-
-
-def write_bulk_mcap(path: Path, streams: list[Stream], m: Merge | None = None, *, chunk_size: int = CHUNK_SIZE,
+def write_bulk_mcap(path: Path, streams: list[Stream], *, chunk_size: int = CHUNK_SIZE,
                     metadata: tuple[str, dict[str, str]] | None = METADATA) -> dict:
-    """(c) The whole file from numpy: Message records of all streams in log-time order, chunked,
+    """(c) The whole file from numpy with :class:`ftrm_ros.bag.chunks.BulkWriter`: one
+    :class:`~ftrm_ros.bag.chunks.MessageBatch` per stream, merged into log-time order, chunked,
     zstd-compressed, with message indexes, chunk indexes, statistics and summary offsets.
     Returns a few counts (chunks, strided copies)."""
-    m = merge(streams) if m is None else m
-    total = int(m.offset[-1])
-    out = np.empty(total, dtype=np.uint8)
-    copies = 0
-    for channel_id, (s, placed) in enumerate(zip(streams, m.placed), start=1):
-        n, size = s.rows.shape
-        rec = np.empty(n, dtype=_record_dtype(size))
-        rec["opcode"] = Opcode.MESSAGE
-        rec["length"] = 22 + size
-        rec["channel_id"] = channel_id
-        rec["sequence"] = s.sequence
-        rec["log_time"] = s.log_time
-        rec["publish_time"] = s.publish_time
-        rec["data"] = s.rows
-        copies += _place(out, rec.view(np.uint8).reshape(n, 31 + size), placed)
-
-    f = _File(path)
-    f.write(MAGIC)
-    f.records(Header(profile=PROFILE, library=LIBRARY))
-    schemas, channels, schema_ids = [], [], {}
-    for channel_id, s in enumerate(streams, start=1):
-        if s.type_name not in schema_ids:
-            schema_ids[s.type_name] = len(schema_ids) + 1
-            schemas.append(Schema(id=schema_ids[s.type_name], name=s.type_name, encoding="ros2msg",
-                                  data=message_definition(s.type_name).encode()))
-        channels.append(Channel(id=channel_id, topic=s.topic, message_encoding="cdr",
-                                schema_id=schema_ids[s.type_name], metadata=_channel_metadata(s.type_name)))
-    f.records(*schemas, *channels)
-
-    # chunks: a chunk ends after the message that crosses chunk_size (as mcap's Writer)
-    n_messages = m.stream.shape[0]
-    first = [0]
-    while first[-1] < n_messages:
-        first.append(min(n_messages, int(np.searchsorted(m.offset, m.offset[first[-1]] + chunk_size, "right"))))
-    channel_of = m.stream.astype(np.uint16) + 1
-    compressor = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
-    memory = memoryview(out)
-    chunk_indexes = []
-    for a, b in zip(first[:-1], first[1:]):
-        begin, end = int(m.offset[a]), int(m.offset[b])
-        raw = memory[begin:end]
-        compressed = compressor.compress(raw)
-        times = m.log_time[a:b]
-        chunk = Chunk(compression="zstd", data=compressed, message_start_time=int(times.min()),
-                      message_end_time=int(times.max()), uncompressed_crc=zlib.crc32(raw),
-                      uncompressed_size=end - begin)
-        chunk_start = f.records(chunk)
-        chunk_length = f.position - chunk_start
-        # MessageIndex records, one per channel in the chunk, channel order: built with numpy
-        in_chunk = channel_of[a:b]
-        by_channel = np.argsort(in_chunk, kind="stable")
-        ids, first_of = np.unique(in_chunk[by_channel], return_index=True)
-        entries = np.empty((b - a, 2), dtype="<u8")
-        entries[:, 0] = times[by_channel]
-        entries[:, 1] = m.offset[a:b][by_channel] - begin
-        index_start = f.position
-        offsets, pieces, position = {}, [], index_start
-        for cid, lo, hi in zip(ids.tolist(), first_of.tolist(), [*first_of[1:].tolist(), b - a]):
-            body = entries[lo:hi].tobytes()
-            piece = struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 2 + 4 + len(body), cid, len(body)) + body
-            offsets[cid] = position
-            position += len(piece)
-            pieces.append(piece)
-        f.write(b"".join(pieces))
-        chunk_indexes.append(ChunkIndex(
-            message_start_time=chunk.message_start_time, message_end_time=chunk.message_end_time,
-            chunk_start_offset=chunk_start, chunk_length=chunk_length, message_index_offsets=offsets,
-            message_index_length=f.position - index_start, compression="zstd",
-            compressed_size=len(compressed), uncompressed_size=chunk.uncompressed_size))
-
-    metadata_indexes = []
-    if metadata is not None:
-        start = f.records(Metadata(name=metadata[0], metadata=metadata[1]))
-        metadata_indexes.append(MetadataIndex(offset=start, length=f.position - start, name=metadata[0]))
-    f.records(DataEnd(data_section_crc=f.crc))
-
-    # summary section
-    summary_start = f.position
-    builder = RecordBuilder()
-    groups = []
-
-    def group(opcode, records) -> None:
-        if records:
-            begin = builder.count
-            for record in records:
-                record.write(builder)
-            groups.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + begin,
-                                        group_length=builder.count - begin))
-
-    counts = {cid: int(s.log_time.shape[0]) for cid, s in enumerate(streams, start=1)}
-    group(Opcode.SCHEMA, schemas)
-    group(Opcode.CHANNEL, channels)
-    group(Opcode.STATISTICS, [Statistics(
-        message_count=n_messages, schema_count=len(schemas), channel_count=len(channels), attachment_count=0,
-        metadata_count=len(metadata_indexes), chunk_count=len(chunk_indexes),
-        message_start_time=int(m.log_time[0]) if n_messages else 0,
-        message_end_time=int(m.log_time[-1]) if n_messages else 0,
-        channel_message_counts={cid: c for cid, c in counts.items() if c})])
-    group(Opcode.CHUNK_INDEX, chunk_indexes)
-    group(Opcode.METADATA_INDEX, metadata_indexes)
-    summary_offset_start = summary_start + builder.count
-    for offset in groups:
-        offset.write(builder)
-    summary = builder.end()
-    summary_crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start),
-                             zlib.crc32(summary))
-    f.write(summary)
-    f.records(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=summary_crc))
-    f.write(MAGIC)
-    f.f.close()
-    return {"chunks": len(chunk_indexes), "copies": copies}
+    with open(path, "wb") as f:
+        writer = chunks.BulkWriter(f, chunk_size=chunk_size)
+        writer.start(profile=PROFILE, library=LIBRARY)
+        schema_ids: dict[str, int] = {}
+        batches = []
+        for s in streams:
+            if s.type_name not in schema_ids:
+                schema_ids[s.type_name] = writer.add_schema(s.type_name, "ros2msg",
+                                                            message_definition(s.type_name).encode())
+            channel_id = writer.add_channel(s.topic, "cdr", schema_ids[s.type_name], _channel_metadata(s.type_name))
+            batches.append(chunks.MessageBatch(channel_id, s.rows, s.log_time, s.publish_time, s.sequence))
+        encoded = writer.encode(batches)
+        for chunk in encoded.chunks:
+            writer.write_chunk(chunk)
+        if metadata is not None:
+            writer.add_metadata(*metadata)
+        writer.finish()
+    return {"chunks": len(encoded.chunks), "copies": encoded.copies}
 
 
 # --------------------------------------------------------------------------------------------
@@ -619,7 +455,7 @@ def check_irregular(folder: Path) -> list[str]:
     streams = irregular_streams()
     m = merge(streams)
     bulk, ref = folder / "irregular_bulk.mcap", folder / "irregular_mcap.mcap"
-    info = write_bulk_mcap(bulk, streams, m, chunk_size=64 * 1024)
+    info = write_bulk_mcap(bulk, streams, chunk_size=64 * 1024)
     with open(ref, "wb") as f:
         w = Writer(f, chunk_size=64 * 1024, compression=CompressionType.ZSTD, enable_data_crcs=True)
         w.start(profile=PROFILE)

@@ -14,6 +14,17 @@ messages/s, payload MB/s (CDR bytes) and file MB/s (zstd-compressed MCAP):
 - paced: the mix at 1 kHz in real time for ``--paced-seconds``, without and with the recorder: how
   late each tick starts (the cost the recorder's thread imposes on a real-time loop through the
   GIL), ``write()`` latency, drops, and the CPU the process used per wall second;
+- write_rows (``--rows-seconds``, default 60 s of simulated output): per simulated millisecond
+  Vector3Stamped, PointStamped, JointState (1 joint), Float64MultiArray (5) and Clock as CDR rows
+  (:mod:`ftrm_ros.bag.cdr`, encoded beforehand, not timed), plus a 10 Hz Marker and a 1 Hz
+  DiagnosticArray as rclpy-serialised bytes, handed over in blocks of 100 ms (one ``write_rows``
+  per topic and a ``write`` per rare message, inside ``recorder.batch()``), clock stopped when
+  ``close()`` returns (the file is complete); in the same run, as the old path, the same messages
+  as one ``write()`` each of rclpy-serialised bytes (serialised beforehand, not timed). Median of
+  ``--reps``, messages/s and x real time (simulated seconds / wall seconds); target (``--check``):
+  ``ROWS_TARGET_REALTIME_FACTOR`` (100x) for write_rows. Also the caller's share: the time spent in
+  the hand-over calls alone. Paced: the same blocks handed over at 1 kHz real time for
+  ``--paced-seconds``, how late the loop's ticks start;
 - slow disk: every file write of the writer thread takes ``SLOW_DISK_WRITE_S`` (50 ms); the worst
   ``write()`` latency over 2000 calls (target: below ``WRITE_LATENCY_TARGET_S``, 25 ms: a
   ``write()`` that waited for the disk would take at least 50 ms);
@@ -25,7 +36,7 @@ messages/s, payload MB/s (CDR bytes) and file MB/s (zstd-compressed MCAP):
 The tests check these behaviours functionally (test/unit/test_recording.py: write() returns while the
 disk is stalled; every message counted as written survives SIGKILL); the speed targets are here.
 ``--check`` exits with status 1 when a target is missed; ``--targets-only`` skips the throughput
-and paced parts.
+and paced parts of write() (the write_rows case, a target, always runs).
 
 Run: ``AMENT_PREFIX_PATH=.venv .venv/bin/python bench/bench_recorder.py [--check] [--targets-only]``.
 """
@@ -43,9 +54,11 @@ import time
 from pathlib import Path
 
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
 from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Float64MultiArray
 from visualization_msgs.msg import Marker
@@ -54,6 +67,9 @@ from ftrm_ros.bag import writer as recording
 from ftrm_ros.bag.writer import McapRecorder
 from ftrm_ros.testing import LineReader
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_cdr  # noqa: E402 - the 1 kHz mix as numpy inputs, CDR rows and rclpy messages
+
 TICK_NS = 1_000_000
 SLOW_DISK_WRITE_S = 0.05
 WRITE_LATENCY_TARGET_S = 0.025
@@ -61,6 +77,9 @@ SIGKILL_FLUSH_PERIOD_S = 1.0
 SIGKILL_AT_S = 2.9  # just before the child's third periodic flush: the worst case
 SIGKILL_LOSS_MARGIN_S = 0.75
 SIGKILL_MIN_MESSAGES = 1000
+ROWS_TARGET_REALTIME_FACTOR = 100.0
+ROWS_BLOCK_TICKS = 100      # 100 ms blocks
+RARE_RATES_HZ = {"/ftrm/beam_marker": 10, "/diagnostics": 1}
 MARKER_EVERY_TICKS = 33  # ~30 Hz
 TOPICS = {
     "/ftrm/tip_deflection": Vector3Stamped,
@@ -281,6 +300,198 @@ def sigkill_loss(folder: Path) -> dict:
     return {"messages": len(log_times), "lost_s": lost_s}
 
 
+# --------------------------------------------------------------------------------------------
+# write_rows: blocks of CDR rows
+# --------------------------------------------------------------------------------------------
+
+ROWS_CLASSES = {
+    "/ftrm/tip/deflection": Vector3Stamped,
+    "/ftrm/tip/position": PointStamped,
+    "/ftrm/joint_states": JointState,
+    "/ftrm/modes": Float64MultiArray,
+    "/clock": Clock,
+    "/ftrm/beam_marker": Marker,
+    "/diagnostics": DiagnosticArray,
+}
+
+
+class RowsMix:
+    """``seconds`` of the 1 kHz mix: CDR rows per stream topic (bench_cdr's encoders), the rare
+    messages as bytes ``(tick, topic, bytes)``, and for the old path every message as
+    rclpy-serialised bytes ``(topic, bytes, log_time)`` in tick order."""
+
+    def __init__(self, seconds: float):
+        ticks = int(round(seconds * 1000))
+        self.ticks = ticks
+        self.seconds = ticks / 1000
+        inputs = bench_cdr.make_inputs(ticks)
+        self.stamps = inputs.stamp_ns
+        self.topics = [topic for topic, _ in bench_cdr.TOPICS]
+        self.rows = dict(zip(self.topics, bench_cdr.encode_numpy(inputs)))
+        self.rare: list[tuple[int, str, bytes]] = []
+        for tick in range(ticks):
+            for topic, rate in RARE_RATES_HZ.items():
+                if tick % (1000 // rate) == 0:
+                    self.rare.append((tick, topic, serialize_message(self._rare_message(topic, tick))))
+        messages = bench_cdr.build_rclpy_messages(inputs)   # 5 per tick, in topic order
+        per_tick = len(self.topics)
+        rare_at: dict[int, list] = {}
+        for tick, topic, data in self.rare:
+            rare_at.setdefault(tick, []).append((topic, data))
+        self.singles: list[tuple[str, bytes, int]] = []
+        for tick in range(ticks):
+            t = int(self.stamps[tick])
+            for k, topic in enumerate(self.topics):
+                self.singles.append((topic, serialize_message(messages[tick * per_tick + k]), t))
+            for topic, data in rare_at.get(tick, []):
+                self.singles.append((topic, data, t))
+        self.count = len(self.singles)
+
+    def _rare_message(self, topic: str, tick: int):
+        t_ns = int(self.stamps[tick])
+        if topic == "/diagnostics":
+            msg = DiagnosticArray()
+            msg.header.stamp = stamp(t_ns)
+            msg.status = [DiagnosticStatus(level=DiagnosticStatus.OK, name="ftrm_sim", message="ok",
+                                           values=[KeyValue(key="overruns", value=str(tick))])]
+            return msg
+        marker = Marker()
+        marker.header.stamp = stamp(t_ns)
+        marker.header.frame_id = "base"
+        marker.type = Marker.LINE_STRIP
+        marker.pose.orientation.w = 1.0
+        marker.points = [Point(x=0.0, y=1e-3 * math.sin(tick + k), z=0.575 * k / 24) for k in range(25)]
+        return marker
+
+    def blocks(self):
+        """``(stamps, {topic: rows}, [(topic, bytes, log_time)])`` per 100 ms block."""
+        rare = iter(self.rare)
+        pending = next(rare, None)
+        for a in range(0, self.ticks, ROWS_BLOCK_TICKS):
+            b = min(self.ticks, a + ROWS_BLOCK_TICKS)
+            singles = []
+            while pending is not None and pending[0] < b:
+                singles.append((pending[1], pending[2], int(self.stamps[pending[0]])))
+                pending = next(rare, None)
+            yield self.stamps[a:b], {topic: rows[a:b] for topic, rows in self.rows.items()}, singles
+
+
+def open_rows_recorder(folder: Path, name: str, max_queue: int) -> McapRecorder:
+    recorder = McapRecorder(folder / name, max_queue=max_queue)
+    for topic, msg_class in ROWS_CLASSES.items():
+        recorder.add_topic(topic, msg_class, QoSProfile(depth=10))
+    return recorder
+
+
+def rows_run(folder: Path, mix: RowsMix, rep: int) -> tuple[float, float, int]:
+    """write_rows per 100 ms block until close(): (seconds to close, seconds in the hand-over
+    calls, file size)."""
+    blocks = list(mix.blocks())
+    recorder = open_rows_recorder(folder, f"rows_{rep}.mcap", max_queue=mix.count + len(ROWS_CLASSES) + 1)
+    write_rows, write, batch = recorder.write_rows, recorder.write, recorder.batch
+    handing = 0.0
+    started = time.perf_counter()
+    for stamps, rows, singles in blocks:
+        before = time.perf_counter()
+        with batch():
+            for topic, data in rows.items():
+                write_rows(topic, data, stamps)
+            for topic, data, t in singles:
+                write(topic, data, t)
+        handing += time.perf_counter() - before
+    recorder.close()
+    elapsed = time.perf_counter() - started
+    assert recorder.error is None and recorder.messages_dropped == 0, recorder
+    assert recorder.messages_written == mix.count and recorder.messages_out_of_order == 0, recorder
+    return elapsed, handing, recorder.bytes_written
+
+
+def singles_run(folder: Path, mix: RowsMix, rep: int) -> tuple[float, float, int]:
+    """The old path: one write() per message of rclpy-serialised bytes until close()."""
+    recorder = open_rows_recorder(folder, f"singles_{rep}.mcap", max_queue=mix.count + len(ROWS_CLASSES) + 1)
+    write = recorder.write
+    started = time.perf_counter()
+    for topic, data, t in mix.singles:
+        write(topic, data, t)
+    handing = time.perf_counter() - started
+    recorder.close()
+    elapsed = time.perf_counter() - started
+    assert recorder.error is None and recorder.messages_dropped == 0, recorder
+    assert recorder.messages_written == mix.count and recorder.messages_out_of_order == 0, recorder
+    return elapsed, handing, recorder.bytes_written
+
+
+def paced_rows(folder: Path, mix: RowsMix, seconds: float, record: bool = True) -> dict:
+    """The blocks handed over in real time (a block every 100 ms of a 1 kHz loop): how late the
+    loop's ticks start, how long a block's hand-over takes; ``record=False``: the loop alone."""
+    blocks = list(mix.blocks())[:max(1, int(seconds * 1000) // ROWS_BLOCK_TICKS)]
+    recorder = open_rows_recorder(folder, f"paced_rows_{record}.mcap", max_queue=20_000)
+    lateness, handover = [], [0.0]
+    next_tick = time.perf_counter()
+    for stamps, rows, singles in blocks:
+        for tick in range(ROWS_BLOCK_TICKS):
+            lateness.append(time.perf_counter() - next_tick)
+            if record and tick == ROWS_BLOCK_TICKS - 1:
+                before = time.perf_counter()
+                with recorder.batch():
+                    for topic, data in rows.items():
+                        recorder.write_rows(topic, data, stamps)
+                    for topic, data, t in singles:
+                        recorder.write(topic, data, t)
+                handover.append(time.perf_counter() - before)
+            next_tick += 1e-3
+            delay = next_tick - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+    recorder.close()
+    return {"late_p50_us": percentile(lateness, 0.5) * 1e6, "late_p99_us": percentile(lateness, 0.99) * 1e6,
+            "late_max_us": max(lateness) * 1e6, "handover_max_us": max(handover) * 1e6,
+            "handover_p50_us": percentile(handover, 0.5) * 1e6, "dropped": recorder.messages_dropped,
+            "error": recorder.error}
+
+
+def rows_throughput(args) -> dict:
+    started = time.perf_counter()
+    mix = RowsMix(args.rows_seconds)
+    print(f"write_rows case: {mix.count} messages = {mix.seconds:g} s simulated "
+          f"({mix.ticks * len(mix.topics)} stream messages as rows in {mix.ticks // ROWS_BLOCK_TICKS} blocks of "
+          f"{ROWS_BLOCK_TICKS} ms, {len(mix.rare)} rare as bytes); inputs built in "
+          f"{time.perf_counter() - started:.1f} s (not timed); median of {args.reps} reps")
+    with tempfile.TemporaryDirectory(prefix="bench_recorder_rows_") as tmp:
+        folder = Path(tmp)
+        small = RowsMix(1.0)
+        rows_run(folder, small, -1)   # warm-up: imports, caches
+        singles_run(folder, small, -1)
+        runs: dict[str, list] = {"write_rows, 100 ms blocks": [], "write() of rclpy bytes (old path)": []}
+        for rep in range(args.reps):
+            runs["write_rows, 100 ms blocks"].append(rows_run(folder, mix, rep))
+            runs["write() of rclpy bytes (old path)"].append(singles_run(folder, mix, rep))
+        alone = paced_rows(folder, mix, args.paced_seconds, record=False)
+        paced = paced_rows(folder, mix, args.paced_seconds)
+    print(f"  {'path':<34} {'to close()':>10} {'messages/s':>12} {'range msg/s':>21} {'x real time':>12} "
+          f"{'hand-over':>10} {'file MB':>8}")
+    result = {}
+    for name, results in runs.items():
+        elapsed = [e for e, _h, _s in results]
+        median_s = statistics.median(elapsed)
+        handing = statistics.median(h for _e, h, _s in results)
+        size = statistics.median(sz for _e, _h, sz in results)
+        spread = f"{mix.count / max(elapsed):,.0f}..{mix.count / min(elapsed):,.0f}"
+        factor = mix.seconds / median_s
+        result[name] = {"seconds": median_s, "factor": factor, "msg_s": mix.count / median_s}
+        print(f"  {name:<34} {median_s:>9.3f}s {mix.count / median_s:>12,.0f} {spread:>21} {factor:>11.1f}x "
+              f"{handing:>9.3f}s {size / 1e6:>8.2f}")
+    rows_s = result["write_rows, 100 ms blocks"]["seconds"]
+    old_s = result["write() of rclpy bytes (old path)"]["seconds"]
+    print(f"  write_rows / old path: x{old_s / rows_s:.1f} (median times)")
+    print(f"  paced, a block every 100 ms at 1 kHz for {args.paced_seconds:g} s: tick late p50 / p99 / max "
+          f"{paced['late_p50_us']:.0f} / {paced['late_p99_us']:.0f} / {paced['late_max_us']:.0f} us (loop alone "
+          f"{alone['late_p50_us']:.0f} / {alone['late_p99_us']:.0f} / {alone['late_max_us']:.0f} us); "
+          f"hand-over p50 {paced['handover_p50_us']:.0f} us, max {paced['handover_max_us']:.0f} us; "
+          f"dropped {paced['dropped']}" + (f"; ERROR {paced['error']}" if paced["error"] else ""))
+    return result["write_rows, 100 ms blocks"]
+
+
 def percentile(values: list, fraction: float) -> float:
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, int(len(ordered) * fraction))]
@@ -294,14 +505,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true",
                         help="exit with status 1 when a target (slow-disk write() latency, SIGKILL loss) is missed")
     parser.add_argument("--targets-only", action="store_true",
-                        help="only the slow-disk and SIGKILL measurements (skip throughput and paced)")
+                        help="only the targets: write_rows throughput, slow-disk and SIGKILL (skip the write() "
+                             "throughput and paced parts)")
+    parser.add_argument("--rows-seconds", type=float, default=60.0,
+                        help="simulated seconds of the write_rows case (default 60: 300 000 stream messages)")
     args = parser.parse_args(argv)
     if not args.targets_only:
         throughput(args)
+    rows = rows_throughput(args)
     with tempfile.TemporaryDirectory(prefix="bench_recorder_") as tmp:
         slow = slow_disk(Path(tmp))
         killed = sigkill_loss(Path(tmp))
     checks = [
+        (f"write_rows, {args.rows_seconds:g} s simulated in 100 ms blocks to close(): {rows['msg_s']:,.0f} msg/s = "
+         f"{rows['factor']:.0f}x real time, target >= {ROWS_TARGET_REALTIME_FACTOR:g}x",
+         rows["factor"] >= ROWS_TARGET_REALTIME_FACTOR),
         (f"write() with a {SLOW_DISK_WRITE_S * 1e3:.0f} ms/write disk: worst {slow['write_max_s'] * 1e3:.2f} ms "
          f"(p99 {slow['write_p99_s'] * 1e3:.3f} ms; {slow['written']} written, {slow['dropped']} dropped), "
          f"target < {WRITE_LATENCY_TARGET_S * 1e3:.0f} ms", slow["write_max_s"] < WRITE_LATENCY_TARGET_S),

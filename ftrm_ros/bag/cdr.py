@@ -22,7 +22,9 @@ the clock in use, split into ``builtin_interfaces/Time`` ``sec = stamp // 10**9`
 
 Each returns a C-contiguous ``numpy.ndarray`` of dtype ``uint8`` and shape ``(N, size)``:
 ``out.tobytes()`` is the N payloads back to back, ``out[i].tobytes()`` (or ``memoryview(out[i])``)
-is one, and ``out.shape[1]`` is the per-message size.
+is one, and ``out.shape[1]`` is the per-message size. That is the form
+:meth:`ftrm_ros.bag.writer.McapRecorder.write_rows` and :class:`ftrm_ros.bag.chunks.MessageBatch`
+take as it is (no copy, no per-message bytes).
 
 The CDR rules applied (OMG DDS-XTypes 1.3, 7.4.3 "Extended CDR (XCDR) representation", version 1
 = plain CDR, which is what ROS 2 Jazzy's rmw layers use for ``serialize_message``; OMG CORBA 3.4

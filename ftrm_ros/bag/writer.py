@@ -12,15 +12,22 @@ What a file written by :class:`McapRecorder` contains (rosbag2 Jazzy, ``rosbag2_
   metadata-version-9 YAML for a list of QoS profiles, see :func:`offered_qos_profiles_yaml`) and
   ``topic_type_hash`` (the ``RIHS01_...`` type description hash, see
   :func:`type_description_hash`);
-- Message records with the CDR bytes of ``rclpy.serialization.serialize_message``,
-  ``log_time`` = the caller's simulation time [ns], ``publish_time`` = wall-clock time [ns] when
-  :meth:`McapRecorder.write` was called, ``sequence`` = a per-topic count of ``write`` calls
-  (starting at 1), so a gap in the sequence shows where messages were dropped;
+- Message records with the CDR bytes of ``rclpy.serialization.serialize_message`` (or the rows
+  of :mod:`ftrm_ros.bag.cdr`, given to :meth:`McapRecorder.write_rows`), ``log_time`` = the
+  caller's simulation time [ns], ``publish_time`` = wall-clock time [ns] when
+  :meth:`McapRecorder.write` (or ``write_rows``, one time for its whole batch) was called,
+  ``sequence`` = a per-topic count of the messages handed to ``write`` / ``write_rows``
+  (starting at 1, dropped ones included), so a gap in the sequence shows where messages were
+  dropped;
 - at close, a Metadata record named ``rosbag2`` holding ``serialized_metadata``: the YAML of
   rosbag2's ``BagMetadata`` (version 9, ``storage_identifier: mcap``, ``ros_distro``), which is
   what ``ros2 bag info`` / ``ros2 bag play`` read back from a single ``.mcap`` file;
 - chunks compressed with zstd, chunk/data/summary CRCs, message indexes, and a summary section
   (repeated schemas and channels, statistics, chunk and metadata indexes, summary offsets).
+
+The records are written by :mod:`ftrm_ros.bag.chunks` (numpy-built Message records, mcap's own
+record classes for the rest). Schema and Channel records are written to the data section when the
+topic is added, outside chunks.
 
 Deviations from rosbag2, on purpose: rosbag2's default writer options are *uncompressed* chunks
 without chunk CRCs (here: zstd and CRCs, as requested for this project); the ``rosbag2`` metadata
@@ -28,19 +35,35 @@ record is written once, at close (rosbag2 writes it at open and again at close);
 treated as a primitive when collecting dependencies (rosbag2's list lacks it and would fall back to
 IDL); there is no IDL fallback (every interface installed here ships a ``.msg`` file).
 
-Real-time use. :meth:`McapRecorder.write` only appends to a bounded in-memory queue (a
-``collections.deque``; no lock, no I/O, no serialisation) and returns at once; when the queue is
-full the message is counted in :attr:`McapRecorder.messages_dropped` instead of blocking or
-growing memory. A background thread serialises, chunks, compresses and writes, in slices of a few
-messages with a 0.2 ms sleep between them so that it hands the GIL back to the real-time loop
-(see ``McapRecorder._drain``; no pauses while closing or when the queue is over half full).
+Real-time use. :meth:`McapRecorder.write` and :meth:`McapRecorder.write_rows` only append to a
+bounded in-memory queue (a ``collections.deque``, under a short lock that only callers take; no
+I/O, no serialisation, no copy of the rows) and return at once; the bound counts messages, and
+what does not fit is counted in :attr:`McapRecorder.messages_dropped` instead of blocking or
+growing memory. A background thread serialises message objects (in slices, with a 0.2 ms sleep
+between them so that it hands the GIL back to the real-time loop, see ``McapRecorder._drain``; no
+pauses while closing or when the queue is over half full), holds the messages, and writes them as
+chunks in log-time order: whenever it holds more than ``chunk_size_bytes`` of complete batches
+(whole chunks only; the remainder waits), and everything it holds every ``flush_period_s``.
 
-Crash safety: the background thread ends the current chunk and hands the file everything written
-so far at least every ``flush_period_s`` (the public ``mcap.writer.Writer.flush`` of mcap 1.6.0;
-no private API is used), and writes through an unbuffered file descriptor, so a process killed
-with SIGKILL leaves a file that a streaming reader (``mcap.reader.make_reader`` on a non-seekable
-stream, or ``mcap.stream_reader.StreamReader``) reads up to about ``flush_period_s`` before the
-kill, ending at a record boundary (or, rarely, in one record cut short). Iterate such a file with
+Log-time order. Within what it writes at once the writer sorts by log time (equal log times: by
+topic in :meth:`McapRecorder.add_topic` order, then in hand-over order), so callers may hand
+messages over in any order *within a batch*; it never writes part of a batch. A batch is one
+``write`` or ``write_rows`` call, or all the calls (from any thread) made inside one
+``with recorder.batch():`` block. The rule: **hand batches over in non-decreasing log-time order
+-- no message of a batch earlier than a message of a batch handed over before it.** Then the log
+times in the file never decrease, within chunks or across them, whatever the flush timing.
+A caller that hands over one block of simulated time after another, one ``write_rows`` per topic
+plus single ``write`` s for the rarer topics, wraps each block in ``recorder.batch()`` (the
+``write_rows`` calls of a block go back in time from one topic to the next, so a flush between two
+of them could otherwise split the block). A message that breaks the rule is still written, out of
+order, and counted in :attr:`McapRecorder.messages_out_of_order`.
+
+Crash safety: the background thread writes everything it holds (from complete batches) at least
+every ``flush_period_s``, each chunk with one ``write`` to an unbuffered file descriptor, so a
+process killed with SIGKILL leaves a file that a streaming reader (``mcap.reader.make_reader`` on
+a non-seekable stream, or ``mcap.stream_reader.StreamReader``) reads up to about
+``flush_period_s`` before the kill (plus a ``batch()`` block still open then), ending at a record
+boundary (or, rarely, in one record cut short). Iterate such a file with
 ``iter_messages(log_time_order=False)`` -- the default ``log_time_order=True`` of the
 non-seeking reader loads everything before yielding anything, so the error at the truncated tail
 would come first -- and stop at the ``EndOfFile`` (or other error) it raises at the tail. Data
@@ -72,9 +95,10 @@ from functools import cache
 from pathlib import Path
 from typing import Any, Union
 
+import numpy as np
 import yaml
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
+from mcap.writer import LIBRARY_IDENTIFIER
 from rclpy.qos import (
     QoSDurabilityPolicy,
     QoSHistoryPolicy,
@@ -83,6 +107,8 @@ from rclpy.qos import (
     QoSReliabilityPolicy,
 )
 from rclpy.serialization import serialize_message
+
+from ftrm_ros.bag.chunks import DEFAULT_CHUNK_SIZE, MESSAGE_RECORD_OVERHEAD, BulkWriter, MessageBatch
 
 __all__ = [
     "DefinitionNotFoundError",
@@ -331,10 +357,15 @@ def _qos_profile_dict(qos: QoSProfile) -> dict[str, Any]:
     }
 
 
+#: libyaml's emitter when PyYAML has it (5x faster than the pure-Python one, the same text for
+#: the plain keys, numbers and strings written here), else the pure-Python one.
+_YAML_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
 def _dump_yaml(data: Any) -> str:
     # Block style with keys in insertion order, like yaml-cpp's YAML::Dump, and no trailing newline.
-    return yaml.safe_dump(data, sort_keys=False, default_flow_style=False,
-                          width=1 << 30).rstrip("\n")
+    return yaml.dump(data, Dumper=_YAML_DUMPER, sort_keys=False, default_flow_style=False,
+                     width=1 << 30).rstrip("\n")
 
 
 def offered_qos_profiles_yaml(profiles: Sequence[QoSProfile]) -> str:
@@ -360,7 +391,7 @@ class RecordingError(RuntimeError):
 
 
 class _FileSink:
-    """The output stream given to ``mcap.writer.Writer``: an unbuffered file descriptor.
+    """The output stream given to :class:`ftrm_ros.bag.chunks.BulkWriter`: an unbuffered file descriptor.
 
     Every ``write`` is written completely (``os.write`` until done) before returning, so whatever
     the writer has emitted is in the kernel, i.e. survives a SIGKILL. ``committed`` is the file
@@ -405,25 +436,103 @@ class _FileSink:
 
 
 class _Topic:
-    """Per-topic state: ``msg_class``/``sequence`` are used by the caller's thread, the rest by the
-    writer thread."""
+    """Per-topic state: ``msg_class``/``next_sequence`` are used by the callers' threads (the
+    latter under the hand-over lock), the rest by the writer thread."""
 
-    __slots__ = ("name", "msg_class", "type_name", "qos", "sequence", "channel_id", "pending",
-                 "written")
+    __slots__ = ("name", "msg_class", "type_name", "qos", "next_sequence", "channel_id", "written")
 
     def __init__(self, name: str, msg_class: type, type_name: str, qos: QoSProfile):
         self.name = name
         self.msg_class = msg_class
         self.type_name = type_name
         self.qos = qos
-        self.sequence = itertools.count(1)  # next() is atomic in CPython
+        self.next_sequence = 1  # unwrapped; the record holds it modulo 2**32
         self.channel_id = 0
-        self.pending = 0   # messages in the chunk being built
-        self.written = 0   # messages in chunks handed to the file
+        self.written = 0        # messages in chunks handed to the file
 
 
-_REGISTER = object()  # queue item (_REGISTER, _Topic)
-_METADATA = object()  # queue item (_METADATA, name, dict)
+# Queue items (tuples; the first element tells the kind):
+_REGISTER = object()  # (_REGISTER, _Topic)
+_METADATA = object()  # (_METADATA, name, dict)
+_ROWS = object()      # (_ROWS, _Topic, rows (N, size) uint8, log_times (N,) uint64, publish_time, first_sequence)
+_OPEN = object()      # (_OPEN,): a batch() block starts
+_CLOSE = object()     # (_CLOSE,): ... and ends
+#                       (_Topic, msg or bytes, log_time, publish_time, sequence): one write()
+_OPEN_ITEM = (_OPEN,)
+_CLOSE_ITEM = (_CLOSE,)
+_SEQUENCE_MASK = 0xFFFFFFFF
+
+
+class _Singles:
+    """Messages of one channel from single :meth:`McapRecorder.write` calls, collected on the
+    writer thread until they are written."""
+
+    __slots__ = ("channel_id", "data", "log_time", "publish_time", "sequence")
+
+    def __init__(self, channel_id: int):
+        self.channel_id = channel_id
+        self.data: list[bytes] = []
+        self.log_time: list[int] = []
+        self.publish_time: list[int] = []
+        self.sequence: list[int] = []
+
+    def batch(self) -> MessageBatch:
+        return MessageBatch.trusted(self.channel_id, self.data, np.array(self.log_time, dtype=np.uint64),
+                                    np.array(self.publish_time, dtype=np.uint64),
+                                    np.array(self.sequence, dtype=np.uint32))
+
+
+class _Staging:
+    """Messages taken off the queue and not yet written, as parts in hand-over order (a part is
+    a :class:`MessageBatch` from ``write_rows`` or the :class:`_Singles` of one channel), and the
+    size of their Message records."""
+
+    __slots__ = ("parts", "singles", "bytes")
+
+    def __init__(self):
+        self.parts: list[MessageBatch | _Singles] = []
+        self.singles: dict[int, _Singles] = {}  # the channel's last part, if it is _Singles
+        self.bytes = 0
+
+    def add_single(self, channel_id: int, data: bytes, log_time: int, publish_time: int,
+                   sequence: int) -> None:
+        singles = self.singles.get(channel_id)
+        if singles is None:
+            singles = self.singles[channel_id] = _Singles(channel_id)
+            self.parts.append(singles)
+        singles.data.append(data)
+        singles.log_time.append(log_time)
+        singles.publish_time.append(publish_time)
+        singles.sequence.append(sequence)
+        self.bytes += MESSAGE_RECORD_OVERHEAD + len(data)
+
+    def add_batch(self, batch: MessageBatch) -> None:
+        self.parts.append(batch)
+        self.singles.pop(batch.channel_id, None)  # later singles of the channel come after it
+        self.bytes += batch.record_bytes()
+
+    def extend(self, other: _Staging) -> None:
+        self.parts.extend(other.parts)
+        self.singles = {}
+        self.bytes += other.bytes
+
+    def batches(self) -> list[MessageBatch]:
+        return [part.batch() if type(part) is _Singles else part for part in self.parts]
+
+
+class _Batch:
+    """The context manager :meth:`McapRecorder.batch` returns (stateless, shared)."""
+
+    __slots__ = ("_queue",)
+
+    def __init__(self, queue: collections.deque):
+        self._queue = queue
+
+    def __enter__(self) -> None:
+        self._queue.append(_OPEN_ITEM)
+
+    def __exit__(self, exc_type, exc, traceback) -> None:
+        self._queue.append(_CLOSE_ITEM)
 
 
 class McapRecorder:
@@ -434,37 +543,49 @@ class McapRecorder:
         recorder = McapRecorder("runs/")                       # -> runs/ftrm_YYYYmmdd_HHMMSS.mcap
         recorder.add_topic("/ftrm/tip", Vector3Stamped, qos)   # at set-up, once per topic
         recorder.write("/ftrm/tip", msg, sim_time_ns)          # in the loop: never blocks
+        with recorder.batch():                                 # or a block of messages at once
+            recorder.write_rows("/ftrm/tip", rows, stamps_ns)  # rows from ftrm_ros.bag.cdr
+            recorder.write("/ftrm/events", data, t_ns)
         recorder.close()                                       # at shutdown: drains, finishes
 
-    Thread safety: :meth:`write` may be called from any thread (it is lock-free); it takes
-    ownership of ``msg``, which is serialised later on the writer thread, so do not modify a message
-    after passing it (build a new one per sample). :meth:`add_topic` and :meth:`write_metadata` are
-    cheap too (they validate and enqueue) but belong to set-up/shutdown code: they raise on bad
-    arguments. :meth:`close` is idempotent and also runs at interpreter exit.
+    Thread safety: :meth:`write` and :meth:`write_rows` may be called from any thread; they take a
+    short lock shared only by the callers (never held by the writer thread, never held during
+    I/O) to number the messages and keep the queue bound exact. They take ownership of what they
+    are given: ``msg`` is serialised later on the writer thread and ``rows`` is written from the
+    caller's array (no copy), so do not modify either after passing it. :meth:`add_topic` and
+    :meth:`write_metadata` are cheap too (they validate and enqueue) but belong to
+    set-up/shutdown code: they raise on bad arguments. :meth:`close` is idempotent and also runs
+    at interpreter exit.
 
     :param path: file or folder, see :func:`resolve_output_path`; the file is created at once
         (errors naming the path are raised here, in the caller's thread).
-    :param flush_period_s: the writer ends the current chunk and writes it at least this often,
-        which bounds the data a SIGKILL can lose (plus what is queued).
-    :param max_queue: messages waiting for the writer thread; beyond it, ``write`` drops.
-    :param chunk_size_bytes: a chunk is also ended when its uncompressed size exceeds this.
+    :param flush_period_s: the writer writes every complete batch it holds (as chunks) at least
+        this often, which bounds the data a SIGKILL can lose (plus what is queued).
+    :param max_queue: messages (and set-up items) waiting for the writer thread; beyond it,
+        ``write`` / ``write_rows`` drop.
+    :param chunk_size_bytes: a chunk ends after the message that makes its uncompressed records
+        exceed this; the writer also writes as soon as it holds more than this.
     :param on_error: called once, on the writer thread, with the :class:`RecordingError` when
         recording stops because of an I/O error (keep it short and thread-safe, e.g. a log call).
     :param custom_data: ``custom_data`` of the rosbag2 bag metadata (string keys and values).
     """
 
     _POLL_PERIOD_S = 0.02      # the writer thread wakes up at least this often
-    _SLICE_ITEMS = 8           # queue items written between two GIL-releasing pauses
+    _SLICE_COST = 256          # work between two GIL-releasing pauses: 8 serialisations ...
+    _SERIALISE_COST = 32       # ... (each costs this), or 256 other queue items
     _SLICE_PAUSE_S = 0.0002    # see _drain
+    _PAUSE_EVERY_S = 0.0003    # see _pause
 
     def __init__(self, path: PathLike, *, flush_period_s: float = 1.0, max_queue: int = 20_000,
-                 chunk_size_bytes: int = 1024 * 1024,
+                 chunk_size_bytes: int = DEFAULT_CHUNK_SIZE,
                  on_error: Callable[[RecordingError], None] | None = None,
                  custom_data: Mapping[str, str] | None = None):
         if not flush_period_s > 0:
             raise ValueError(f"flush_period_s must be > 0, got {flush_period_s!r}")
         if max_queue < 1:
             raise ValueError(f"max_queue must be >= 1, got {max_queue!r}")
+        if chunk_size_bytes < 0:
+            raise ValueError(f"chunk_size_bytes must be >= 0, got {chunk_size_bytes!r}")
         self._custom_data = _string_dict(custom_data or {}, "custom_data")
         self._path = resolve_output_path(path)
         self._fd = _create_file(self._path)
@@ -474,27 +595,31 @@ class McapRecorder:
         self._wake_threshold = max(1, self._max_queue // 2)
         self._on_error = on_error
         self._queue: collections.deque[tuple] = collections.deque()
+        self._batch = _Batch(self._queue)
         self._topics: dict[str, _Topic] = {}
         self._accepting = True
         self._closed = False
         self._close_lock = threading.Lock()
+        self._hand_lock = threading.Lock()   # callers only: sequence numbers, queue bound
         self._drop_lock = threading.Lock()
+        self._handed = 0   # queue items' messages (and set-up items) appended; under _hand_lock
+        self._taken = 0    # ... taken off by the writer thread (written by it alone)
         self._dropped = 0
         self._written = 0
-        self._pending = 0
-        self._log_time_min: int | None = None
-        self._log_time_max: int | None = None
+        self._held = 0     # messages taken off the queue, not yet in the file
+        self._out_of_order = 0
+        self._max_written_log_time: int | None = None
         self._error: RecordingError | None = None
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._schema_ids: dict[str, int] = {}
-        self._channel_topics: list[_Topic] = []
+        self._channel_topics: list[_Topic] = []   # index: channel id - 1
+        self._staged = _Staging()    # complete batches
+        self._open = _Staging()      # inside batch() blocks not closed yet
+        self._depth = 0              # batch() blocks open, as seen in the queue
+        self._last_pause = time.perf_counter()
         try:
-            self._writer = Writer(
-                self._sink, chunk_size=int(chunk_size_bytes), compression=CompressionType.ZSTD,
-                index_types=IndexType.ALL, repeat_channels=True, repeat_schemas=True,
-                use_chunking=True, use_statistics=True, use_summary_offsets=True,
-                enable_crcs=True, enable_data_crcs=True)
+            self._writer = BulkWriter(self._sink, chunk_size=int(chunk_size_bytes))
             self._writer.start(profile=PROFILE, library=f"ftrm_ros.bag.writer; {LIBRARY_IDENTIFIER}")
             self._sink.commit()
         except OSError as exc:
@@ -524,14 +649,26 @@ class McapRecorder:
 
     @property
     def messages_dropped(self) -> int:
-        """Messages passed to :meth:`write` that are not (and will not be) in the file: queue
-        full, recorder closed or failed, or lost in the chunk that failed to write."""
+        """Messages passed to :meth:`write` / :meth:`write_rows` that are not (and will not be) in
+        the file: queue full, recorder closed or failed, or lost in a chunk that failed to write."""
         return self._dropped
 
     @property
     def messages_queued(self) -> int:
         """Messages (and set-up items) waiting for the writer thread."""
-        return len(self._queue)
+        return self._handed - self._taken
+
+    @property
+    def max_queue(self) -> int:
+        """The queue bound (``max_queue``): a caller that must not lose messages (a run as fast as
+        possible) can wait while ``messages_queued`` is close to it."""
+        return self._max_queue
+
+    @property
+    def messages_out_of_order(self) -> int:
+        """Messages written with a log time earlier than a message already in the file: 0 as long
+        as callers keep the hand-over rule (module docstring, "Log-time order")."""
+        return self._out_of_order
 
     @property
     def bytes_written(self) -> int:
@@ -567,9 +704,17 @@ class McapRecorder:
         type_description_hash(type_name)
         offered_qos_profiles_yaml([qos])
         state = _Topic(topic, msg_class, type_name, qos)
-        self._queue.append((_REGISTER, state))  # before the topic becomes writable: FIFO order
+        with self._hand_lock:
+            self._queue.append((_REGISTER, state))  # before the topic becomes writable: FIFO order
+            self._handed += 1
         self._topics[topic] = state
         self._wake.set()
+
+    def _topic(self, topic: str) -> _Topic:
+        state = self._topics.get(topic)
+        if state is None:
+            raise KeyError(f"topic {topic!r} was not added with add_topic()")
+        return state
 
     def write(self, topic: str, msg: Any, log_time_ns: int) -> bool:
         """Queue ``msg`` for ``topic`` with ``log_time`` = ``log_time_ns`` (simulation time [ns],
@@ -585,24 +730,92 @@ class McapRecorder:
         ``message_start_time`` is 0, i.e. the first ~``flush_period_s`` of a run whose clock
         starts at 0: a simulation clock starting above 0 avoids that.
         """
-        state = self._topics.get(topic)
-        if state is None:
-            raise KeyError(f"topic {topic!r} was not added with add_topic()")
+        state = self._topic(topic)
         if type(msg) is not state.msg_class and type(msg) is not bytes:
             raise TypeError(f"topic {topic!r} records {state.type_name}, "
                             f"got {type(msg).__module__}.{type(msg).__name__}")
         log_time_ns = operator.index(log_time_ns)
         if not 0 <= log_time_ns < 1 << 64:
             raise ValueError(f"log_time_ns must be in [0, 2**64), got {log_time_ns}")
-        sequence = next(state.sequence) & 0xFFFFFFFF
-        queue = self._queue
-        if not self._accepting or len(queue) >= self._max_queue:
+        with self._hand_lock:
+            sequence = state.next_sequence
+            state.next_sequence = sequence + 1
+            accepted = self._accepting and self._handed - self._taken < self._max_queue
+            if accepted:
+                self._queue.append((state, msg, log_time_ns, time.time_ns(), sequence & _SEQUENCE_MASK))
+                self._handed += 1
+                queued = self._handed - self._taken
+        if not accepted:
             self._count_dropped(1)
             return False
-        queue.append((state, msg, log_time_ns, time.time_ns(), sequence))
-        if len(queue) > self._wake_threshold:
+        if queued > self._wake_threshold:
             self._wake.set()
         return True
+
+    def write_rows(self, topic: str, rows: np.ndarray, log_times_ns: Any) -> int:
+        """Queue N messages for ``topic`` at once: ``rows`` is an ``(N, size)`` ``uint8``
+        C-contiguous array whose row i is the CDR payload of message i (what
+        :mod:`ftrm_ros.bag.cdr` returns), ``log_times_ns`` their log times, ``(N,)`` integers
+        >= 0 (simulation time [ns]). Returns how many were queued (the first ones).
+
+        The same messages as N :meth:`write` calls with ``bytes(rows[i])``, in row order: each
+        gets the next sequence number of the topic, all get the same ``publish_time`` (the wall
+        clock now), and the file holds the same bytes either way. The queue bound counts
+        messages: when fewer than N fit, the first ones that fit are queued and the rest are
+        dropped and counted in :attr:`messages_dropped` (their sequence numbers stay unused, so
+        the gap shows in the file), exactly as N single writes into the same queue would be;
+        when the recorder is closed or failed, all N are dropped.
+
+        Never blocks, never does I/O, does not copy ``rows`` (do not modify it afterwards).
+        Raises for programming errors only: an unknown topic (:class:`KeyError`), rows that are
+        not ``(N, size)`` uint8 (:class:`TypeError`) or not C-contiguous, log times of another
+        shape or out of range (:class:`ValueError`), non-integer log times (:class:`TypeError`).
+        """
+        state = self._topic(topic)
+        if not isinstance(rows, np.ndarray) or rows.dtype != np.uint8 or rows.ndim != 2:
+            raise TypeError(f"topic {topic!r}: rows must be an (N, size) uint8 numpy array, got "
+                            + (f"{rows.dtype} of shape {rows.shape}" if isinstance(rows, np.ndarray)
+                               else type(rows).__name__))
+        if not rows.flags.c_contiguous:
+            raise ValueError(f"topic {topic!r}: rows must be C-contiguous")
+        times = np.asarray(log_times_ns)
+        if times.dtype.kind not in "iu":
+            raise TypeError(f"topic {topic!r}: log_times_ns must be integer nanoseconds, "
+                            f"got dtype {times.dtype}")
+        count = rows.shape[0]
+        if times.shape != (count,):
+            raise ValueError(f"topic {topic!r}: log_times_ns has shape {times.shape}, "
+                             f"expected ({count},) for {count} rows")
+        if count == 0:
+            return 0
+        if times.dtype.kind == "i" and int(times.min()) < 0:
+            raise ValueError(f"topic {topic!r}: log_times_ns must be >= 0, got {int(times.min())}")
+        times = times.astype(np.uint64)  # a copy: the caller may reuse its array
+        with self._hand_lock:
+            first = state.next_sequence
+            state.next_sequence = first + count
+            accepted = min(count, max(0, self._max_queue - (self._handed - self._taken))) \
+                if self._accepting else 0
+            if accepted:
+                if accepted < count:
+                    rows, times = rows[:accepted], times[:accepted]
+                self._queue.append((_ROWS, state, rows, times, time.time_ns(), first))
+                self._handed += accepted
+                queued = self._handed - self._taken
+        if accepted < count:
+            self._count_dropped(count - accepted)
+        if accepted and queued > self._wake_threshold:
+            self._wake.set()
+        return accepted
+
+    def batch(self) -> _Batch:
+        """A context manager: the :meth:`write` / :meth:`write_rows` calls made inside it (on any
+        thread) form one hand-over batch for the log-time order rule (module docstring): the
+        writer never writes part of a batch, so within it calls may go back in log time (e.g. one
+        ``write_rows`` per topic for the same 100 ms). Cheap (two queue markers), never blocks;
+        blocks may nest. Keep them short: nothing handed over inside a block is written before
+        the block ends (or the recorder closes)."""
+        return self._batch
 
     def write_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """Add an MCAP Metadata record ``name`` with string keys and values (e.g. the scenario's
@@ -614,7 +827,10 @@ class McapRecorder:
             raise ValueError(f"metadata name must be a non-empty string, got {name!r}")
         if name == ROSBAG2_METADATA_NAME:
             raise ValueError(f"metadata name {name!r} is reserved for the bag metadata")
-        self._queue.append((_METADATA, name, _string_dict(data, f"metadata {name!r}")))
+        item = (_METADATA, name, _string_dict(data, f"metadata {name!r}"))
+        with self._hand_lock:
+            self._queue.append(item)
+            self._handed += 1
         self._wake.set()
 
     def close(self) -> None:
@@ -670,80 +886,135 @@ class McapRecorder:
             self._fail(exc)
 
     def _drain(self) -> None:
-        """Write everything queued, in slices of ``_SLICE_ITEMS`` with a ``_SLICE_PAUSE_S`` sleep
-        between slices, unless stopping or the queue is over half full (catching up).
+        """Take everything queued into the staging lists (serialising message objects), writing
+        chunks whenever more than a chunk's worth of complete batches is staged; pause
+        ``_SLICE_PAUSE_S`` after every ``_SLICE_COST`` of work, unless stopping or the queue is
+        over half full (catching up).
 
         The pause hands the GIL back: Python threads share one, and a thread that wakes up (the
         real-time loop after its sleep) waits until the running thread releases it -- up to the
-        5 ms switch interval. Serialising one message takes ~20-30 us, so a slice holds the GIL
-        for ~0.2 ms; this caps the writer at ~15-20 k messages/s while yielding (the simulator
-        produces ~4 k/s), and the catch-up/close path runs at full speed.
+        5 ms switch interval. Serialising one message takes ~20-30 us, so a slice of 8 holds the
+        GIL for ~0.2 ms; this caps the writer at ~15-20 k serialisations/s while yielding (the
+        simulator produces ~5 k messages/s), and the catch-up/close path runs at full speed.
+        Queue items of bytes or rows cost no serialisation (rows: O(1) per item, however many
+        messages), and writing chunks is mostly numpy, zstd, CRC and ``os.write``, which release
+        the GIL for large buffers.
         """
         queue = self._queue
-        handled = 0
+        work = 0
         while queue:
             item = queue.popleft()
             kind = item[0]
-            if kind is _REGISTER:
+            target = self._open if self._depth else self._staged
+            if kind is _ROWS:
+                _, state, rows, times, publish_time, first = item
+                count = rows.shape[0]
+                self._taken += count
+                self._held += count
+                sequence = (np.arange(first, first + count, dtype=np.int64) & _SEQUENCE_MASK).astype(np.uint32)
+                target.add_batch(MessageBatch.trusted(state.channel_id, rows, times,
+                                                      np.full(count, publish_time, dtype=np.uint64), sequence))
+                work += 1
+            elif kind is _OPEN:
+                self._depth += 1
+            elif kind is _CLOSE:
+                if self._depth:
+                    self._depth -= 1
+                if not self._depth and self._open.parts:
+                    self._staged.extend(self._open)
+                    self._open = _Staging()
+            elif kind is _REGISTER:
+                self._taken += 1
                 self._register(item[1])
             elif kind is _METADATA:
-                self._flush()
+                self._taken += 1
+                self._write_staged(full_chunks_only=False)  # in order with the messages before it
                 self._writer.add_metadata(item[1], item[2])
                 self._sink.commit()
             else:
-                self._add_message(item)
-            handled += 1
-            if handled % self._SLICE_ITEMS == 0:
+                state, msg, log_time, publish_time, sequence = item
+                self._taken += 1
+                self._held += 1
+                if type(msg) is bytes:
+                    data = msg
+                    work += 1
+                else:
+                    data = serialize_message(msg)
+                    work += self._SERIALISE_COST
+                target.add_single(state.channel_id, data, log_time, publish_time, sequence)
+            if self._staged.bytes > self._writer.chunk_size:
+                self._write_staged(full_chunks_only=True)
+            if work >= self._SLICE_COST:
+                work = 0
                 if time.monotonic() >= self._next_flush:
                     self._flush()  # keep the crash-loss bound under sustained load
-                if not self._stop.is_set() and len(queue) <= self._wake_threshold:
+                if not self._stop.is_set() and self.messages_queued <= self._wake_threshold:
                     time.sleep(self._SLICE_PAUSE_S)
 
     def _register(self, state: _Topic) -> None:
-        self._flush()  # the chunk in progress holds no messages then, so nothing is written here
         schema_id = self._schema_ids.get(state.type_name)
         if schema_id is None:
-            schema_id = self._writer.register_schema(
+            schema_id = self._writer.add_schema(
                 name=state.type_name, encoding=SCHEMA_ENCODING,
                 data=message_definition(state.type_name).encode("utf-8"))
+            self._sink.commit()
             self._schema_ids[state.type_name] = schema_id
-        state.channel_id = self._writer.register_channel(
+        state.channel_id = self._writer.add_channel(
             topic=state.name, message_encoding=MESSAGE_ENCODING, schema_id=schema_id,
             metadata={
                 "offered_qos_profiles": offered_qos_profiles_yaml([state.qos]),
                 "topic_type_hash": type_description_hash(state.type_name),
             })
+        self._sink.commit()
         self._channel_topics.append(state)
-        self._sink.commit()
 
-    def _add_message(self, item: tuple) -> None:
-        state, msg, log_time, publish_time, sequence = item
-        state.pending += 1  # counted first: if anything below fails, it is lost with the chunk
-        self._pending += 1
-        data = msg if type(msg) is bytes else serialize_message(msg)
-        sink = self._sink
-        self._writer.add_message(state.channel_id, log_time, data, publish_time, sequence)
-        if self._log_time_min is None or log_time < self._log_time_min:
-            self._log_time_min = log_time
-        if self._log_time_max is None or log_time > self._log_time_max:
-            self._log_time_max = log_time
-        if sink.position != sink.committed:  # the chunk reached chunk_size and was written
-            self._commit_chunk()
+    def _write_staged(self, *, full_chunks_only: bool) -> None:
+        """Write the staged (complete) batches as chunks in log-time order; with
+        ``full_chunks_only`` keep the messages that do not fill a chunk staged. Each chunk is one
+        file write, committed and counted as written once it returned."""
+        staged = self._staged
+        if not staged.parts:
+            return
+        encoded = self._writer.encode(staged.batches(), full_chunks_only=full_chunks_only, pause=self._pause)
+        rest = _Staging()
+        for batch in encoded.rest:
+            rest.add_batch(batch)
+        self._staged = rest
+        if not encoded.chunks:
+            return
+        if self._max_written_log_time is not None:  # messages earlier than the file's latest
+            self._out_of_order += int(np.searchsorted(encoded.log_times, self._max_written_log_time))
+        topics = self._channel_topics
+        for chunk in encoded.chunks:
+            self._pause()
+            self._writer.write_chunk(chunk)
+            self._sink.commit()
+            for channel_id, count in chunk.channel_counts.items():
+                topics[channel_id - 1].written += count
+            self._held -= chunk.message_count
+            self._written += chunk.message_count
+            if self._max_written_log_time is None or chunk.message_end_time > self._max_written_log_time:
+                self._max_written_log_time = chunk.message_end_time
 
-    def _commit_chunk(self) -> None:
-        self._sink.commit()
-        for state in self._channel_topics:
-            state.written += state.pending
-            state.pending = 0
-        self._written += self._pending
-        self._pending = 0
+    def _pause(self) -> None:
+        """Between pieces of chunk-writing work: sleep ``_SLICE_PAUSE_S`` (handing the GIL to the
+        real-time loop, see :meth:`_drain`) once ``_PAUSE_EVERY_S`` of work has passed since the
+        last pause, unless stopping or the queue is over half full. Writing one second of the
+        simulator's output then holds the GIL ~0.3-1 ms at a stretch instead of ~3 ms."""
+        now = time.perf_counter()
+        if now - self._last_pause >= self._PAUSE_EVERY_S:
+            if not self._stop.is_set() and self.messages_queued <= self._wake_threshold:
+                time.sleep(self._SLICE_PAUSE_S)
+            self._last_pause = time.perf_counter()
 
     def _flush(self) -> None:
-        self._writer.flush()  # ends the chunk in progress (public API, no private access)
-        self._commit_chunk()
+        self._write_staged(full_chunks_only=False)
         self._next_flush = time.monotonic() + self._flush_period_s
 
     def _finish(self) -> None:
+        if self._open.parts:  # batch() blocks still open at close: written all the same
+            self._staged.extend(self._open)
+            self._open = _Staging()
         self._flush()
         self._writer.add_metadata(ROSBAG2_METADATA_NAME, {
             "serialized_metadata": self._bag_metadata_yaml()})
@@ -756,8 +1027,9 @@ class McapRecorder:
     def _bag_metadata_yaml(self) -> str:
         """rosbag2 ``BagMetadata`` as ``YAML::convert<rosbag2_storage::BagMetadata>::encode``
         writes it (rosbag2_storage yaml.hpp, version 9), keys in that order."""
-        start = self._log_time_min or 0
-        duration = (self._log_time_max - start) if self._log_time_max is not None else 0
+        statistics = self._writer.statistics
+        start = statistics.message_start_time if statistics.message_count else 0
+        duration = statistics.message_end_time - start if statistics.message_count else 0
         file_name = self._path.name
         topics = [{
             "topic_metadata": {
@@ -792,17 +1064,27 @@ class McapRecorder:
     def _discard_queue(self) -> None:
         """Empty the queue, counting the messages in it as dropped."""
         queue = self._queue
-        lost = 0
+        lost = taken = 0
         while queue:
-            kind = queue.popleft()[0]
-            if kind is not _REGISTER and kind is not _METADATA:
+            item = queue.popleft()
+            kind = item[0]
+            if kind is _ROWS:
+                lost += item[2].shape[0]
+                taken += item[2].shape[0]
+            elif kind is _REGISTER or kind is _METADATA:
+                taken += 1
+            elif kind is not _OPEN and kind is not _CLOSE:
                 lost += 1
+                taken += 1
+        self._taken += taken
         self._count_dropped(lost)
 
     def _fail(self, exc: BaseException) -> None:
         self._accepting = False
-        self._count_dropped(self._pending)  # the chunk in progress is lost
-        self._pending = 0
+        self._count_dropped(self._held)  # staged, open, or in the chunk that failed: lost
+        self._held = 0
+        self._staged = _Staging()
+        self._open = _Staging()
         self._discard_queue()
         code = getattr(exc, "errno", None)
         reason = (os.strerror(code) if isinstance(code, int) and code

@@ -6,6 +6,7 @@ Files are read back with ``mcap.reader`` and decoded with ``mcap_ros2.decoder.De
 from __future__ import annotations
 
 import array
+import contextlib
 import errno
 import io
 import json
@@ -20,6 +21,7 @@ import time
 from datetime import datetime
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from builtin_interfaces.msg import Time
@@ -38,10 +40,14 @@ from rclpy.qos import (
     QoSProfile,
     QoSReliabilityPolicy,
 )
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Float64MultiArray, MultiArrayDimension, String
+from test_chunks import validate_mcap  # the structural MCAP check (test/unit is on sys.path)
 from visualization_msgs.msg import Marker
 
+from ftrm_ros.bag import cdr
 from ftrm_ros.bag import writer as recording
 from ftrm_ros.bag.writer import (
     DefinitionNotFoundError,
@@ -456,6 +462,276 @@ def test_full_queue_drops_instead_of_blocking(tmp_path):
     assert len(sequences) == recorder.messages_written
     assert sequences == sorted(sequences) and sequences[-1] <= total
     assert total - len(sequences) == recorder.messages_dropped  # gaps show the drops
+
+
+# ---------------------------------------------------------------------------------------------
+# write_rows and batch()
+# ---------------------------------------------------------------------------------------------
+
+ROWS_TOPICS = {  # topic -> (message class, rows for the stamps)
+    "/ftrm/tip_deflection": (Vector3Stamped, lambda t, v: cdr.vector3_stamped(t, v[:, 0], v[:, 1], v[:, 2], "stage")),
+    "/ftrm/tip": (PointStamped, lambda t, v: cdr.point_stamped(t, v[:, 3], v[:, 4], v[:, 5], "world")),
+    "/ftrm/joint_states": (JointState, lambda t, v: cdr.joint_state(t, ["stage"], v[:, 6:7], v[:, 7:8], v[:, 8:9])),
+    "/ftrm/modes": (Float64MultiArray, lambda t, v: cdr.float64_multiarray(v[:, 9:14], "mode")),
+    "/clock": (Clock, lambda t, v: cdr.clock(t)),
+}
+RARE_TOPIC = "/ftrm/status"  # String, as bytes, every RARE_EVERY ticks
+RARE_EVERY = 7
+
+
+class FixedWallClock:
+    """The writer module's ``time`` with the wall clock (``publish_time``) frozen."""
+
+    def __init__(self, ns: int):
+        self._ns = ns
+
+    def time_ns(self) -> int:
+        return self._ns
+
+    def __getattr__(self, name):
+        return getattr(time, name)
+
+
+def rows_mix(ticks: int, seed: int = 4):
+    rng = np.random.default_rng(seed)
+    stamps = 1_000_000_000 + np.arange(ticks, dtype=np.int64) * 1_000_000
+    values = rng.standard_normal((ticks, 14))
+    rows = {topic: make(stamps, values) for topic, (_, make) in ROWS_TOPICS.items()}
+    rare = {tick: serialize_message(String(data="s" * (tick % 11))) for tick in range(0, ticks, RARE_EVERY)}
+    return stamps, rows, rare
+
+
+def open_rows_recorder(path: Path, **kwargs) -> McapRecorder:
+    recorder = McapRecorder(path, **kwargs)
+    for topic, (msg_class, _) in ROWS_TOPICS.items():
+        recorder.add_topic(topic, msg_class, QOS)
+    recorder.add_topic(RARE_TOPIC, String, QOS)
+    return recorder
+
+
+def file_messages(path: Path) -> list[tuple]:
+    with open(path, "rb") as stream:
+        return [(channel.topic, m.log_time, m.publish_time, m.sequence, m.data)
+                for _s, channel, m in make_reader(stream, validate_crcs=True).iter_messages(log_time_order=False)]
+
+
+def test_write_rows_gives_the_same_file_as_single_writes(tmp_path, monkeypatch):
+    """The same messages, as one write() per message in tick order, or as blocks of 100 ticks
+    (one write_rows per topic, going back in time from topic to topic, plus single writes of the
+    rarer topic, inside batch()): byte-identical files (wall clock frozen for publish_time; only
+    size-triggered writes, so the chunking does not depend on timing)."""
+    monkeypatch.setattr(recording, "time", FixedWallClock(1_750_000_000_123_456_789))
+    ticks, block = 600, 100
+    stamps, rows, rare = rows_mix(ticks)
+    options = dict(flush_period_s=3600.0, chunk_size_bytes=8 * 1024, custom_data={"case": "rows"})
+    (tmp_path / "single").mkdir()
+    (tmp_path / "rows").mkdir()
+    with open_rows_recorder(tmp_path / "single" / "run.mcap", **options) as single:
+        for tick in range(ticks):
+            for topic in ROWS_TOPICS:
+                assert single.write(topic, rows[topic][tick].tobytes(), int(stamps[tick]))
+            if tick in rare:
+                assert single.write(RARE_TOPIC, rare[tick], int(stamps[tick]))
+    with open_rows_recorder(tmp_path / "rows" / "run.mcap", **options) as blocks:
+        for a in range(0, ticks, block):
+            with blocks.batch():
+                for topic in ROWS_TOPICS:
+                    assert blocks.write_rows(topic, rows[topic][a:a + block], stamps[a:a + block]) == block
+                for tick in range(a, a + block):
+                    if tick in rare:
+                        assert blocks.write(RARE_TOPIC, rare[tick], int(stamps[tick]))
+    total = ticks * len(ROWS_TOPICS) + len(rare)
+    for recorder in (single, blocks):
+        assert recorder.error is None and recorder.messages_dropped == 0
+        assert recorder.messages_written == total and recorder.messages_out_of_order == 0
+    found = validate_mcap(blocks.path.read_bytes())
+    assert len(found["chunks"]) > 10
+    assert blocks.path.read_bytes() == single.path.read_bytes()
+    messages = file_messages(blocks.path)
+    assert [t for _, t, *_ in messages] == sorted(t for _, t, *_ in messages)
+    for topic in [*ROWS_TOPICS, RARE_TOPIC]:
+        mine = [(t, seq, data) for name, t, _p, seq, data in messages if name == topic]
+        count = len(rare) if topic == RARE_TOPIC else ticks
+        assert [seq for _, seq, _ in mine] == list(range(1, count + 1))
+        if topic != RARE_TOPIC:
+            assert [data for *_, data in mine] == [bytes(r) for r in rows[topic]]
+    assert {p for _, _, p, _, _ in messages} == {1_750_000_000_123_456_789}
+
+
+def test_write_rows_files_decode_with_rosbags(tmp_path):
+    pytest.importorskip("rosbags")
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+    stamps, rows, _rare = rows_mix(250)
+    with open_rows_recorder(tmp_path / "rows.mcap", chunk_size_bytes=4096) as recorder:
+        for a in range(0, 250, 50):
+            with recorder.batch():
+                for topic in ROWS_TOPICS:
+                    recorder.write_rows(topic, rows[topic][a:a + 50], stamps[a:a + 50])
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(recorder.path) as reader:
+        assert {c.topic: c.msgcount for c in reader.connections if c.msgcount} == dict.fromkeys(ROWS_TOPICS, 250)
+        got = [(c.topic, t, bytes(raw)) for c, t, raw in reader.messages()]
+        decoded = store.deserialize_cdr(got[0][2], "geometry_msgs/msg/Vector3Stamped")
+    assert got == [(topic, t, data) for topic, t, _p, _s, data in file_messages(recorder.path)]
+    assert decoded.header.frame_id == "stage" and decoded.header.stamp.sec == 1
+
+
+class StalledDisk:
+    """While active, every file write of a recorder's writer thread waits until ``release()``."""
+
+    def __init__(self):
+        self.original = recording._FileSink.write
+        self.entered = threading.Event()
+        self.released = threading.Event()
+
+    def __enter__(self) -> StalledDisk:
+        def stalled_write(sink, data):
+            self.entered.set()
+            self.released.wait(STALL_GUARD_S)
+            return self.original(sink, data)
+        recording._FileSink.write = stalled_write
+        return self
+
+    def release(self) -> None:
+        self.released.set()
+
+    def __exit__(self, *exc) -> None:
+        self.released.set()
+        recording._FileSink.write = self.original
+
+
+def wait_until(condition, what: str) -> None:
+    deadline = time.monotonic() + SLOW_TEST_TIMEOUT_S
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.005)
+
+
+def test_write_rows_drops_exactly_like_single_writes_when_the_queue_is_full(tmp_path):
+    """With the writer thread stuck on the disk, a batch that does not fit the queue is accepted
+    in part (the first rows) and the rest is dropped and counted, exactly like single writes;
+    the dropped messages' sequence numbers are left out of the file."""
+    max_queue = 50
+    stamps, rows, _rare = rows_mix(70)
+    clock_rows = rows["/clock"]
+    outcomes = {}
+    for mode in ("rows", "single"):
+        recorder = McapRecorder(tmp_path / f"{mode}.mcap", max_queue=max_queue, flush_period_s=0.05)
+        try:
+            with StalledDisk() as disk:
+                recorder.add_topic("/clock", Clock, QOS)   # its Schema record write gets stuck
+                assert disk.entered.wait(SLOW_TEST_TIMEOUT_S)
+                free = max_queue - recorder.messages_queued
+                if mode == "rows":
+                    accepted = [recorder.write_rows("/clock", clock_rows[a:b], stamps[a:b])
+                                for a, b in ((0, 30), (30, 60), (60, 65))]
+                    accepted.append(int(recorder.write("/clock", clock_rows[65].tobytes(), int(stamps[65]))))
+                else:
+                    flags = [recorder.write("/clock", clock_rows[i].tobytes(), int(stamps[i])) for i in range(66)]
+                    accepted = [sum(flags[a:b]) for a, b in ((0, 30), (30, 60), (60, 65), (65, 66))]
+                    assert flags == [True] * free + [False] * (66 - free)
+                assert recorder.messages_queued == recorder.max_queue == max_queue
+                assert recorder.messages_dropped == 66 - free
+                disk.release()
+                wait_until(lambda: recorder.messages_queued == 0, "the queue to drain")
+                if mode == "rows":
+                    assert recorder.write_rows("/clock", clock_rows[66:70], stamps[66:70]) == 4
+                else:
+                    assert all(recorder.write("/clock", clock_rows[i].tobytes(), int(stamps[i])) for i in range(66, 70))
+        finally:
+            recorder.close()
+        assert recorder.error is None
+        assert recorder.messages_written == free + 4 and recorder.messages_dropped == 66 - free
+        expected = [min(30, free), min(30, max(0, free - 30)), min(5, max(0, free - 60)), int(free > 65)]
+        assert accepted == expected, mode
+        outcomes[mode] = [(t, seq, data) for _topic, t, _p, seq, data in file_messages(recorder.path)]
+    assert outcomes["rows"] == outcomes["single"]
+    assert [seq for _, seq, _ in outcomes["rows"]] == [*range(1, free + 1), *range(67, 71)]
+    assert [t for t, _, _ in outcomes["rows"]] == [*stamps[:free].tolist(), *stamps[66:70].tolist()]
+
+
+def test_write_rows_after_close_and_empty_rows(tmp_path):
+    stamps, rows, _rare = rows_mix(5)
+    recorder = McapRecorder(tmp_path / "closed.mcap")
+    recorder.add_topic("/clock", Clock, QOS)
+    assert recorder.write_rows("/clock", rows["/clock"][:0], stamps[:0]) == 0   # nothing, no sequence used
+    assert recorder.write_rows("/clock", rows["/clock"][:2], stamps[:2]) == 2
+    recorder.close()
+    assert recorder.write_rows("/clock", rows["/clock"][2:], stamps[2:]) == 0
+    assert recorder.messages_dropped == 3 and recorder.messages_written == 2
+    assert [seq for _t, seq, _d in [(m[1], m[3], m[4]) for m in file_messages(recorder.path)]] == [1, 2]
+
+
+def test_write_rows_rejects_programming_errors(tmp_path):
+    stamps, rows, _rare = rows_mix(4)
+    clock_rows = rows["/clock"]
+    with McapRecorder(tmp_path / "errors.mcap") as recorder:
+        recorder.add_topic("/clock", Clock, QOS)
+        with pytest.raises(KeyError, match="/nope"):
+            recorder.write_rows("/nope", clock_rows, stamps)
+        with pytest.raises(TypeError, match="uint8"):
+            recorder.write_rows("/clock", clock_rows.astype(np.int16), stamps)
+        with pytest.raises(TypeError, match="uint8"):
+            recorder.write_rows("/clock", [bytes(r) for r in clock_rows], stamps)
+        with pytest.raises(TypeError, match="uint8"):
+            recorder.write_rows("/clock", clock_rows[0], stamps[:1])
+        with pytest.raises(ValueError, match="C-contiguous"):
+            recorder.write_rows("/clock", np.repeat(clock_rows, 2, axis=1)[:, ::2], stamps)
+        with pytest.raises(ValueError, match="shape"):
+            recorder.write_rows("/clock", clock_rows, stamps[:3])
+        with pytest.raises(ValueError, match=">= 0"):
+            recorder.write_rows("/clock", clock_rows, -stamps)
+        with pytest.raises(TypeError, match="integer"):
+            recorder.write_rows("/clock", clock_rows, stamps * 1.0)
+        assert recorder.write_rows("/clock", clock_rows, stamps.tolist()) == 4
+    assert recorder.messages_written == 4 and recorder.messages_dropped == 0
+    assert [m[3] for m in file_messages(recorder.path)] == [1, 2, 3, 4]  # the errors used no sequence numbers
+
+
+def test_batch_keeps_log_time_order_when_a_flush_falls_inside_a_block(tmp_path):
+    """A block handed over as one write_rows per topic goes back in log time from one topic to
+    the next. Inside batch(), a flush between the two calls writes nothing of the block, so the
+    file stays in log-time order; without it the first topic's part is written first and the
+    second topic's messages land out of order (and are counted)."""
+    stamps, rows, _rare = rows_mix(200)
+    a_rows, b_rows = rows["/clock"], rows["/ftrm/tip_deflection"]
+    results = {}
+    for use_batch in (True, False):
+        recorder = McapRecorder(tmp_path / f"batch_{use_batch}.mcap", flush_period_s=0.02)
+        try:
+            recorder.add_topic("/a", Clock, QOS)
+            recorder.add_topic("/b", Vector3Stamped, QOS)
+            for a in range(0, 200, 100):
+                before = recorder.messages_written
+                block = slice(a, a + 100)
+                context = recorder.batch() if use_batch else contextlib.nullcontext()
+                with context:
+                    assert recorder.write_rows("/a", a_rows[block], stamps[block]) == 100
+                    wait_until(lambda: recorder.messages_queued == 0, "the writer to take the rows")
+                    if use_batch:   # several flush periods pass: none writes the open block
+                        time.sleep(0.1)
+                        assert recorder.messages_written == before
+                    else:           # a periodic flush writes /a's part of the block
+                        wait_until(lambda: recorder.messages_written == before + 100, "a flush")
+                    assert recorder.write_rows("/b", b_rows[block], stamps[block]) == 100
+                wait_until(lambda: recorder.messages_written == before + 200, "the block to be written")
+        finally:
+            recorder.close()
+        assert recorder.error is None and recorder.messages_written == 400
+        times = [t for _, t, *_ in file_messages(recorder.path)]
+        results[use_batch] = (times, recorder.messages_out_of_order)
+    times, out_of_order = results[True]
+    assert times == sorted(times) and out_of_order == 0
+    times, out_of_order = results[False]
+    assert times != sorted(times)
+    assert out_of_order == 2 * 99  # per block, every /b message but the last is earlier than /a's last
+
+
+def test_recorded_file_passes_the_structural_check(recorded):
+    found = validate_mcap(recorded["path"].read_bytes())
+    assert found["statistics"].message_count == len(recorded["written"])
+    assert set(found["metadata"]) == {"rosbag2", "ftrm_parameters"}
 
 
 def test_write_does_not_wait_for_a_stalled_disk(tmp_path, monkeypatch):
