@@ -26,6 +26,7 @@ restarts at 0).
 from __future__ import annotations
 
 import collections
+import contextlib
 import json
 import math
 import threading
@@ -671,23 +672,38 @@ class SimNode(Node):
         streams = self._stream_rows(frame, rows, now[rows]) if wanted else []
         live = [(pub, data) for pub, _, data in streams if self._realtime or pub.get_subscription_count()]
         bulk = rec is not None and hasattr(rec, "write_rows")
-        if bulk:
-            log_times = np.maximum(now[rows], 1)
-            for _, topic, data in streams:
-                rec.write_rows(topic, data, log_times)
-        per_row = bool(live) or (rec is not None and not bulk)
-        i = 0
-        for j, kind in [*rare, (len(frame), None)]:
-            if per_row:
-                while i < rows.size and rows[i] <= j:
-                    if rec is not None and not bulk:
-                        for _, topic, data in streams:
-                            rec.write(topic, data[i].tobytes(), max(int(now[rows[i]]), 1))
-                    for pub, data in live:
-                        self._send(pub, data[i].tobytes())
-                    i += 1
-            if kind is not None:
-                self._publish_rare(kind, frame, j, int(now[j]))
+        if rec is not None and not self._realtime:
+            self._wait_for_recorder(len(streams) * rows.size + len(rare))
+        # One batch for the recorder: it writes the block's messages in log-time order.
+        with rec.batch() if bulk else contextlib.nullcontext():
+            if bulk:
+                log_times = np.maximum(now[rows], 1)
+                for _, topic, data in streams:
+                    rec.write_rows(topic, data, log_times)
+            per_row = bool(live) or (rec is not None and not bulk)
+            i = 0
+            for j, kind in [*rare, (len(frame), None)]:
+                if per_row:
+                    while i < rows.size and rows[i] <= j:
+                        if rec is not None and not bulk:
+                            for _, topic, data in streams:
+                                rec.write(topic, data[i].tobytes(), max(int(now[rows[i]]), 1))
+                        for pub, data in live:
+                            self._send(pub, data[i].tobytes())
+                        i += 1
+                if kind is not None:
+                    self._publish_rare(kind, frame, j, int(now[j]))
+
+    def _wait_for_recorder(self, count: int) -> None:
+        """As fast as possible nothing may be lost: wait until the recorder's queue has room for
+        ``count`` more messages (it never blocks a caller itself; in real time it drops, counted)."""
+        rec = self.recorder
+        room = getattr(rec, "max_queue", None)
+        if room is None or rec.closed:
+            return
+        while rec.messages_queued + count > room and not self._stop.is_set() and rec.error is None \
+                and not rec.closed:
+            self._stop.wait(0.001)
 
     def _publish_rare(self, kind: str, frame: Frame, j: int, now: int) -> None:
         pub = {"marker": self.pub_marker, "margins": self.pub_margins, "diagnostics": self.pub_diagnostics}[kind]
