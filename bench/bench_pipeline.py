@@ -47,7 +47,8 @@ def run_once(module: str, src: str | None, sim_s: float, record: Path | None) ->
     cmd = [sys.executable, "-c", f"import sys; from {module} import main; sys.exit(main())", "--ros-args"]
     cmd += sum((["-p", f"{k}:={v}"] for k, v in params.items()), [])
     t0 = time.monotonic()
-    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
+    # cwd elsewhere: `python -c` puts the working directory first on sys.path, ahead of PYTHONPATH
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900, cwd=tempfile.gettempdir())
     wall = time.monotonic() - t0
     if done.returncode != 0:
         raise RuntimeError(f"{module} exited {done.returncode}: {done.stderr[-2000:]}")

@@ -95,6 +95,28 @@ def call_service(client, request, timeout=10.0):
     return future.result()
 
 
+def start_sim(ros, **params):
+    """A ``SimNode`` with ``params`` (name: value) in the harness's context, spun by its executor."""
+    from rclpy.parameter import Parameter
+
+    from ftrm_ros.ros.node import SimNode
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    return ros.add(SimNode(context=ros.context, parameter_overrides=overrides))
+
+
+class Collector:
+    """Subscribes to a topic and keeps every message; ``event`` wakes waiters."""
+
+    def __init__(self, node, msg_type, topic, qos=100):
+        self.messages = []
+        self.event = threading.Event()
+        node.create_subscription(msg_type, topic, self._on, qos)
+
+    def _on(self, msg):
+        self.messages.append(msg)
+        self.event.set()
+
+
 @pytest.fixture
 def ros():
     harness = RosHarness()

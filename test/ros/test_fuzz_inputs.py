@@ -31,7 +31,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from conftest import call_service
+from conftest import call_service, start_sim
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -248,14 +248,6 @@ def test_make_trajectory_reports_mismatched_lengths_as_input_errors():
 # ---------------------------------------------------------------------------------------------
 # a live node
 # ---------------------------------------------------------------------------------------------
-
-def start_sim(ros, **params):
-    from rclpy.parameter import Parameter
-
-    from ftrm_ros.ros.node import SimNode
-    return ros.add(SimNode(context=ros.context,
-                           parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]))
-
 
 class Sink:
     """Keeps every message of a topic; ``event`` wakes waiters."""

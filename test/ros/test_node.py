@@ -1,10 +1,9 @@
 """The `sim` node in-process: interface, physics through the graph, inputs, parameters, services."""
 import math
-import threading
 
 import numpy as np
 import pytest
-from conftest import call_service
+from conftest import Collector, call_service, start_sim
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -24,25 +23,6 @@ EXPECTED_TOPICS = {
     "/stage/setpoint": "trajectory_msgs/msg/JointTrajectoryPoint",
     "/stage/trajectory": "trajectory_msgs/msg/JointTrajectory",
 }
-
-
-def start_sim(ros, **params):
-    from ftrm_ros.ros.node import SimNode
-    overrides = [Parameter(k, value=v) for k, v in params.items()]
-    return ros.add(SimNode(context=ros.context, parameter_overrides=overrides))
-
-
-class Collector:
-    """Subscribes to a topic and keeps every message; ``event`` wakes waiters."""
-
-    def __init__(self, node, msg_type, topic, qos=None):
-        self.messages = []
-        self.event = threading.Event()
-        node.create_subscription(msg_type, topic, self._on, qos or 100)
-
-    def _on(self, msg):
-        self.messages.append(msg)
-        self.event.set()
 
 
 def t_of(stamp):

@@ -8,11 +8,10 @@ from the recording. The installed executable is run as a subprocess in the harne
 import math
 import signal
 import subprocess
-import threading
 
 import numpy as np
 import pytest
-from conftest import call_service, next_domain_id
+from conftest import Collector, call_service, next_domain_id, start_sim
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -25,25 +24,6 @@ DEEP = QoSProfile(depth=2000)
 
 
 # -- helpers ------------------------------------------------------------------------------------
-def start_sim(ros, **params):
-    from ftrm_ros.ros.node import SimNode
-    overrides = [Parameter(k, value=v) for k, v in params.items()]
-    return ros.add(SimNode(context=ros.context, parameter_overrides=overrides))
-
-
-class Collector:
-    """Subscribes to a topic and keeps every message; ``event`` wakes waiters."""
-
-    def __init__(self, node, msg_type, topic, qos=None):
-        self.messages = []
-        self.event = threading.Event()
-        node.create_subscription(msg_type, topic, self._on, qos or DEEP)
-
-    def _on(self, msg):
-        self.messages.append(msg)
-        self.event.set()
-
-
 def ns_of(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
@@ -134,7 +114,7 @@ def test_events_executor_serves_topics_parameters_and_exits_zero_on_sigint(ros, 
     from geometry_msgs.msg import Vector3Stamped
     from std_msgs.msg import Float64MultiArray
     probe = ros.probe()
-    tip = Collector(probe, Vector3Stamped, "/tip/deflection")
+    tip = Collector(probe, Vector3Stamped, "/tip/deflection", DEEP)
     margins = Collector(probe, Float64MultiArray, "/stability/margins", LATCHED)
     sim = SimProcess(ros, tmp_path, ["--executor", "events", "--ros-args", "-p", "sim.publish_rate:=100.0"])
     try:
@@ -163,7 +143,7 @@ def test_namespace_remap_puts_topics_services_and_node_under_it(ros, tmp_path):
     from geometry_msgs.msg import PointStamped
     from std_srvs.srv import SetBool, Trigger
     probe = ros.probe()
-    pos = Collector(probe, PointStamped, "/arm1/tip/position")
+    pos = Collector(probe, PointStamped, "/arm1/tip/position", DEEP)
     sim = SimProcess(ros, tmp_path, ["--ros-args", "-r", "__ns:=/arm1", "-p", "sim.publish_rate:=100.0"])
     try:
         expected = {"/arm1/tip/deflection": "geometry_msgs/msg/Vector3Stamped",
@@ -224,9 +204,9 @@ def test_tip_position_is_stage_plus_arm_plus_deflection(ros):
     from ftrm_ros.model.simulate import InitialConditions
     length, duration_ns = 0.5, 500 * DT_NS
     probe = ros.probe()
-    pos = Collector(probe, PointStamped, "/tip/position")
-    defl = Collector(probe, Vector3Stamped, "/tip/deflection")
-    joints = Collector(probe, JointState, "/joint_states")
+    pos = Collector(probe, PointStamped, "/tip/position", DEEP)
+    defl = Collector(probe, Vector3Stamped, "/tip/deflection", DEEP)
+    joints = Collector(probe, JointState, "/joint_states", DEEP)
     start_sim(ros, **{"beam.length": length, "sim.realtime_factor": 1.0, "sim.publish_rate": 100.0,
                       "sim.duration": duration_ns * 1e-9})
     for c in (pos, defl, joints):
@@ -260,7 +240,7 @@ def test_constant_velocity_then_hold_follow_the_hand_kinematics(ros):
     from sensor_msgs.msg import JointState
     v, gamma, eps, phi, ws, dt = 0.02, 0.001, 15.0, 0.3, 60.0, 1e-3
     probe = ros.probe()
-    joints = Collector(probe, JointState, "/joint_states")
+    joints = Collector(probe, JointState, "/joint_states", DEEP)
     sim = start_sim(ros, **{"motion.profile": "constant_velocity", "motion.velocity": v,
                             "disturbance.phase": phi, "sim.realtime_factor": 2.0, "sim.publish_rate": 200.0})
     ros.wait_for(lambda: len(joints.messages) >= 40, TIMEOUT, joints.event, "40 joint states")
@@ -308,7 +288,7 @@ def test_constant_velocity_then_hold_follow_the_hand_kinematics(ros):
 def test_live_publish_rate_change_changes_the_stamp_spacing(ros):
     from geometry_msgs.msg import Vector3Stamped
     probe = ros.probe()
-    tip = Collector(probe, Vector3Stamped, "/tip/deflection")
+    tip = Collector(probe, Vector3Stamped, "/tip/deflection", DEEP)
     sim = start_sim(ros, **{"sim.realtime_factor": 2.0, "sim.publish_rate": 100.0})
     ros.wait_for(lambda: len(tip.messages) >= 20, TIMEOUT, tip.event, "20 tip deflections at 100 Hz")
     set_params(probe, {"sim.publish_rate": 250.0})  # while running
@@ -331,7 +311,7 @@ def test_live_switch_to_paper_eq30_publishes_the_eq30_margins(ros):
     from std_msgs.msg import Float64MultiArray
     probe = ros.probe()
     margins = Collector(probe, Float64MultiArray, "/stability/margins", LATCHED)
-    diags = Collector(probe, DiagnosticArray, "/diagnostics")
+    diags = Collector(probe, DiagnosticArray, "/diagnostics", DEEP)
     sim = start_sim(ros, **{"sim.realtime_factor": 5.0, "sim.publish_rate": 100.0})
     ros.wait_for(lambda: margins.messages, TIMEOUT, margins.event, "latched margins")
     expected = eq30_margins(15.0, 0.001)

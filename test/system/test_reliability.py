@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import MAX_DOMAIN_ID, next_domain_id
+from conftest import MAX_DOMAIN_ID, next_domain_id, start_sim
 
 from ftrm_ros import testing
 from ftrm_ros.model.errors import ParameterError
@@ -58,14 +58,6 @@ WAIT_S = 30.0
 # ---------------------------------------------------------------------------------------------
 # helpers
 # ---------------------------------------------------------------------------------------------
-
-def start_sim(ros, **params):
-    from rclpy.parameter import Parameter
-
-    from ftrm_ros.ros.node import SimNode
-    return ros.add(SimNode(context=ros.context,
-                           parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]))
-
 
 def call(client, request, timeout=WAIT_S):
     assert client.wait_for_service(timeout_sec=timeout), f"service {client.srv_name} not available"
