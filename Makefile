@@ -40,10 +40,16 @@ test: setup
 lint: setup
 	$(VENV)/bin/ruff check .
 
+# Speed and latency targets (each script's --check exits 1 when one is missed); figures in BENCHMARKS.md.
 bench: setup
 	$(PY) bench/bench_core.py
+	$(PY) bench/bench_pipeline.py --check
+	$(PY) bench/bench_cdr.py --check
+	$(PY) bench/bench_recorder.py --check
 	$(PY) bench/bench_node.py
-	$(PY) bench/bench_recorder.py
+	$(PY) bench/bench_node_rates.py --check
+	$(PY) bench/bench_tools.py --check
+	$(PY) bench/bench_faults.py --check
 
 figures: setup
 	$(VENV)/lib/ftrm_ros/figures --out figures/

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ftrm_ros.testing import sim_executable
+from ftrm_ros.testing import reserve_domain_id, sim_executable
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
@@ -132,7 +132,7 @@ def main(argv=None) -> int:
     parser.add_argument("--fast-only", action="store_true", help="only the as-fast-as-possible runs")
     args = parser.parse_args(argv)
     seconds = 5.0 if args.quick else args.seconds
-    domain = 150 + os.getpid() % 50
+    domain = reserve_domain_id()
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         configs = [
@@ -145,12 +145,10 @@ def main(argv=None) -> int:
                 results.append(measure(label, params, seconds, domain, extra))
             except RuntimeError as err:
                 results.append({"config": label, "error": str(err)})
-            domain += 1
+            domain = reserve_domain_id()
     fast_s = 5.0 if args.quick else 20.0
-    results.append(fast_mode(fast_s, domain, record=False))
-    results.append(fast_mode(fast_s, domain + 1, record=True))
-    results.append(fast_mode(fast_s, domain + 2, record=False, publish_rate=100.0))
-    results.append(fast_mode(fast_s, domain + 3, record=True, publish_rate=100.0))
+    for record, rate in ((False, 1000.0), (True, 1000.0), (False, 100.0), (True, 100.0)):
+        results.append(fast_mode(fast_s, reserve_domain_id(), record=record, publish_rate=rate))
     for r in results:
         print(json.dumps(r))
     if args.json:
