@@ -111,7 +111,7 @@ def fast_mode(duration: float, domain: int, record: bool, publish_rate: float = 
     with tempfile.TemporaryDirectory() as tmp:
         if record:
             params["record.path"] = f"{tmp}/"  # a folder: each run gets its own file
-        args = [sim_executable(), "--ros-args"] + sum((["-p", f"{k}:={v}"] for k, v in params.items()), [])
+        args = [str(sim_executable()), "--ros-args"] + sum((["-p", f"{k}:={v}"] for k, v in params.items()), [])
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         walls = []
         for sim_s in (0.001, duration):  # start-up and shutdown alone, then the whole run

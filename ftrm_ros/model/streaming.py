@@ -143,7 +143,10 @@ class ModalStream:
         the inputs, their weighted sums (same order of terms) and the outputs come out the same;
         sin/cos are numpy's on the same θ; the complex recurrence is ``lfilter``'s transposed
         direct form II for [1] / [1, a1]: y = x + s, then s = 0·x − a1·y, the complex product as
-        (ar br − ai bi, ar bi + ai br) (its zero term is exact). It skips ~25 µs of numpy and
+        (ar br − ai bi, ar bi + ai br) with its zero terms (checked to the byte, signed zeros and
+        subnormals included, for every pole with a non-zero imaginary part, which every
+        under-damped pole has: lfilter normalises a by a0 = 1, which can only flip the sign of
+        an imaginary zero). It skips ~25 µs of numpy and
         ``lfilter`` call overhead a mode; ``test_streaming.py`` holds both paths to the same bits.
         """
         freqs, phases, w_real, w_imag, filters, mu_r, mu_i, under, over, over_index = self._scalar
@@ -171,10 +174,12 @@ class ModalStream:
                 xr, xi = wr[0] * v[0], wi[0] * v[0]
                 for q in range(1, len(v)):
                     xr, xi = xr + wr[q] * v[q], xi + wi[q] * v[q]
-                yr, yi = xr + sr, xi + si
+                # y = b0·x + s and s = b1·x − a1·y with b = (1, 0): lfilter's complex products,
+                # zero terms included, so that even the signs of zeros come out the same.
+                yr, yi = (1.0 * xr - 0.0 * xi) + sr, (1.0 * xi + 0.0 * xr) + si
                 eta[k, i] = 2.0 * yr
                 eta_dot[k, i] = 2.0 * (mr * yr - mi * yi)
-                sr, si = -(a1r * yr - a1i * yi), -(a1r * yi + a1i * yr)
+                sr, si = (0.0 * xr - 0.0 * xi) - (a1r * yr - a1i * yi), (0.0 * xi + 0.0 * xr) - (a1r * yi + a1i * yr)
             self._zf[row] = complex(sr, si)
         for (phi, gain), i in zip(over, over_index):
             p00, p01, p10, p11 = phi

@@ -90,6 +90,8 @@ MAX_INPUTS_PER_STEP = 1000
 FAST_BUDGET_S = 0.02
 #: Simulated time of one block as fast as possible while no input can arrive.
 FAST_BLOCK_S = 1.0
+#: ... and at most this many mode-steps (5 modes: 20 000 steps), so memory and latency stay bounded.
+FAST_BLOCK_MODE_STEPS = 100_000
 #: Messages waiting for the publisher thread (~25 ms of output at 1 kHz): past this the oldest
 #: are dropped and counted (real time: live streams stay fresh, latency bounded), or the physics
 #: thread waits for room (as fast as possible, where no message may be lost).
@@ -511,8 +513,12 @@ class SimNode(Node):
             before_ns = self.now_ns
             # Under the lock: a parameter callback checking a new value must see these either
             # still queued or already in the engine (its pending reset values), never neither.
-            # ``apply_boundary`` is the order re-simulation replays: changes, reset, newest input.
-            done = eng.apply_boundary(changes, reset, references[-1][2] if references else None)
+            done = eng.apply_boundary(changes)
+        # Then the reset and the newest input: ``apply_boundary``'s order (changes, reset, input),
+        # which re-simulation replays; the reset builds a model, outside the lock.
+        after = eng.apply_boundary(reset=reset, reference=references[-1][2] if references else None)
+        if after.reset:
+            self._time_offset_ns = before_ns  # before anything is recorded at this boundary
         if pause is not None and pause != self.paused:
             self.paused = pause
             self._anchor()
@@ -530,11 +536,10 @@ class SimNode(Node):
                     moved = True
                 if any(n.startswith(("disturbance.", "stability.")) for n in changes):
                     self._publish_margins()
-        if done.reset_error is not None:
-            self.get_logger().error(f"reset failed, state kept: {done.reset_error} (the pending value stays "
+        if after.reset_error is not None:
+            self.get_logger().error(f"reset failed, state kept: {after.reset_error} (the pending value stays "
                                     "pending: set it again to a value that builds)")
-        elif done.reset:
-            self._time_offset_ns = before_ns
+        elif after.reset:
             self._record(self.topic_events, String(data="reset"))
             self._anchor()
             self._publish_margins()
@@ -623,13 +628,24 @@ class SimNode(Node):
 
     def _fast_block_steps(self) -> int:
         """Steps of the next block as fast as possible: ``FAST_BLOCK_S`` of simulated time while no
-        input can arrive (no publisher matched on the input topics, nothing queued), else one."""
+        input can arrive (no publisher matched on the input topics, nothing queued), else one.
+
+        Capped so that one block's work stays bounded (``FAST_BLOCK_MODE_STEPS`` mode-steps) and
+        its messages fit in half the recorder's queue (the loop waits for room before a block)."""
         with self._queue_lock:
             queued = bool(self._queued_params or self._queued_reset or self._queued_references
                           or self._queued_pause is not None)
         if queued or self.count_publishers(self.topic_setpoint) or self.count_publishers(self.topic_trajectory):
             return 1
-        return max(1, int(FAST_BLOCK_S / self.engine.dt))
+        eng = self.engine
+        steps = min(int(FAST_BLOCK_S / eng.dt), FAST_BLOCK_MODE_STEPS // eng.modal.num_modes)
+        room = getattr(self.recorder, "max_queue", None)
+        if room is not None:
+            every = self._publish_every()
+            topics = 5 if eng.config["sim.publish_clock"] else 4
+            rare_per_step = (MARKER_RATE_HZ + MARGINS_RATE_HZ + DIAGNOSTICS_RATE_HZ) * eng.dt
+            steps = min(steps, int((room // 2) / (topics / every + rare_per_step)))
+        return max(1, steps)
 
     def _run_block(self, limit: int, every: int, one_period: bool) -> int:
         """Apply what is due at this boundary, then advance one block of at most ``limit`` steps
@@ -663,9 +679,10 @@ class SimNode(Node):
         """
         now = self._time_offset_ns + frame.steps * self._dt_ns
         rows = np.flatnonzero(frame.steps % every == 0)
-        rare = sorted((int(j), kind) for kind, rate in (("marker", MARKER_RATE_HZ), ("margins", MARGINS_RATE_HZ),
-                                                       ("diagnostics", DIAGNOSTICS_RATE_HZ))
-                      for j in np.flatnonzero(now % int(round(1e9 / rate)) < self._dt_ns))
+        rare = [(j, kind) for j, _, kind in sorted(
+            (int(j), rank, kind) for rank, (kind, rate) in enumerate(
+                (("marker", MARKER_RATE_HZ), ("margins", MARGINS_RATE_HZ), ("diagnostics", DIAGNOSTICS_RATE_HZ)))
+            for j in np.flatnonzero(now % int(round(1e9 / rate)) < self._dt_ns))]
         rec = self.recorder
         wanted = rows.size and (rec is not None or self._realtime
                                 or any(pub.get_subscription_count() for pub in self._stream_publishers))
@@ -701,6 +718,7 @@ class SimNode(Node):
         room = getattr(rec, "max_queue", None)
         if room is None or rec.closed:
             return
+        count = min(count, room)  # a block larger than the queue (never planned) must not wait forever
         while rec.messages_queued + count > room and not self._stop.is_set() and rec.error is None \
                 and not rec.closed:
             self._stop.wait(0.001)

@@ -378,7 +378,11 @@ def _main(argv: Sequence[str] | None) -> int:
     stop = threading.Event()
 
     def on_signal(_signum, _frame):
-        stop.set()
+        # Not stop.set() here: the handler runs in the main thread between two bytecodes, possibly
+        # while that thread holds the event's own lock inside stop.wait(), and would deadlock on it
+        # (seen once in ten loaded runs: SIGTERM during --delay never ended the replay). A thread
+        # sets it as soon as the main thread lets go of the lock.
+        threading.Thread(target=stop.set, name="replay-signal", daemon=True).start()
 
     try:
         from rclpy.utilities import remove_ros_args

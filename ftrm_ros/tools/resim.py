@@ -11,6 +11,7 @@ with every recorded ``tip/deflection`` message. It needs no ROS graph: messages 
 from __future__ import annotations
 
 import argparse
+import bisect
 import sys
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -121,7 +122,8 @@ def resimulate(path: str | Path) -> Comparison:
             offset_ns, dt_ns = now, int(round(engine.dt * 1e9))
         # Then one block up to the next recorded event (or the end): the engine gives the same
         # bits however a run is cut, so the node's own blocks need not be known.
-        upcoming = next((e for e in events if e > now), end_ns + dt_ns)
+        later = bisect.bisect_right(events, now)
+        upcoming = events[later] if later < len(events) else end_ns + dt_ns
         steps = max(1, -(-(min(upcoming, end_ns + dt_ns) - now) // dt_ns))
         frame = engine.advance(steps)
         stamps = offset_ns + frame.steps * dt_ns

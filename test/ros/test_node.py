@@ -429,3 +429,19 @@ def test_clock_diagnostics_marker_modes_and_joint_states(ros):
     assert j.position[0] == pytest.approx(batch.stage_position[k], abs=1e-12)
     assert j.velocity[0] == pytest.approx(batch.stage_velocity[k], abs=1e-12)
     assert j.effort[0] == pytest.approx(batch.drive_force(2.0)[k], rel=1e-9, abs=1e-12)
+
+
+def test_fast_run_whose_second_holds_more_messages_than_the_recorder_queue_completes(ros, tmp_path):
+    """dt 0.1 ms at 10 kHz: one second of output (40 000 stream messages) exceeds the recorder's
+    queue (20 000); blocks are sized to fit, nothing is dropped, and the run ends."""
+    from mcap.reader import make_reader
+    path = tmp_path / "dense.mcap"
+    sim = start_sim(ros, **{"sim.dt": 1e-4, "sim.publish_rate": 10000.0, "sim.realtime_factor": 0.0,
+                            "sim.duration": 1.5, "record.path": str(path)})
+    ros.wait_for(lambda: sim.done, timeout=120, what="the 1.5 s run to end")
+    sim.close()
+    assert sim.recorder.messages_dropped == 0 and sim.recorder.error is None
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
+    assert counts["/tip/deflection"] == counts["/modes"] == 15000  # every 0.1 ms step of 1.5 s

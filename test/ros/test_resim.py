@@ -120,3 +120,24 @@ def test_truncated_and_foreign_files(tmp_path, capsys):
     foreign.write_bytes(b'{"not": "mcap"}')
     assert resimulate_and_report(foreign) == 2
     assert "not an MCAP file" in capsys.readouterr().err
+
+
+def test_a_change_and_a_reset_at_the_same_boundary_replay_bit_exact(ros, tmp_path):
+    """Both taken at one boundary (a parameter set and /reset called within one block): the change
+    must be recorded at that boundary's time, before the reset, as the engine applies them."""
+    from ftrm_ros.ros.node import SimNode
+    path = tmp_path / "same-boundary.mcap"
+    sim = ros.add(SimNode(context=ros.context, parameter_overrides=[
+        Parameter("sim.publish_rate", value=200.0), Parameter("record.path", value=str(path))]))
+    ros.wait_for(lambda: sim.engine.step_index > 300, timeout=30, what="300 steps")
+    with sim._queue_lock:  # what the parameter callback and the reset service queue, at once
+        sim._queued_params.update({"disturbance.frequency": 40.0})
+        sim._queued_reset = True
+    ros.wait_for(lambda: sim._time_offset_ns > 0 and sim.engine.step_index > 300, timeout=30,
+                 what="the reset applied and 300 steps after it")
+    sim.close()
+    run = read_run(path)
+    (reset_ns,) = run.resets
+    assert run.changes.get(reset_ns) == {"disturbance.frequency": 40.0}, run.changes
+    result = resimulate(path)
+    assert result.identical and result.compared > 100, result

@@ -54,7 +54,20 @@ def test_any_cut_gives_the_same_bits_as_one_block(case, sizes, seed):
     acc = np.random.default_rng(seed).normal(0.0, 2.0, total)  # any s̈0 history, jumps at every step
     whole = run_stream(engine, acc, [total])
     pieces = run_stream(engine, acc, cut(total, sizes))
-    assert np.array_equal(whole[0], pieces[0]) and np.array_equal(whole[1], pieces[1])
+    # bytes, not values: the signs of zeros too (they reach the recorded CDR bytes)
+    assert whole[0].tobytes() == pieces[0].tobytes() and whole[1].tobytes() == pieces[1].tobytes()
+
+
+@pytest.mark.parametrize("blocks", [[1] * 40, [2, 16, 17, 5]])
+def test_a_silent_run_gives_the_same_zeros_in_any_cut(blocks):
+    """All inputs and the state zero: every η is ±0, and the two paths must agree on the sign."""
+    engine = Engine({"disturbance.amplitude": 0.0, "initial.tip_deflection": 0.0, "initial.tip_velocity": 0.0,
+                     "model.num_modes": 10})
+    acc = np.zeros(sum(blocks))
+    whole = run_stream(engine, acc, [acc.size])
+    pieces = run_stream(engine, acc, blocks)
+    assert not whole[0].any()
+    assert whole[0].tobytes() == pieces[0].tobytes() and whole[1].tobytes() == pieces[1].tobytes()
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
