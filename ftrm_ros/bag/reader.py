@@ -52,6 +52,7 @@ from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Message, MessageIndex, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
+from mcap.writer import MCAP0_MAGIC
 
 __all__ = [
     "MAGIC",
@@ -66,7 +67,7 @@ __all__ = [
 ]
 
 #: The 8 bytes an MCAP file starts (and, when complete, ends) with.
-MAGIC = b"\x89MCAP0\r\n"
+MAGIC = MCAP0_MAGIC  # mcap's own constant, re-exported
 #: Metadata record written by the sim node with every parameter, JSON-encoded values.
 PARAMETERS_METADATA = "ftrm_ros.sim.parameters"
 ROS2_PROFILE = "ros2"

@@ -40,14 +40,12 @@ from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
-    Parameter,
     ParameterDescriptor,
     ParameterEvent,
-    ParameterType,
-    ParameterValue,
     SetParametersResult,
 )
 from rclpy.node import Node
+from rclpy.parameter import Parameter as RclpyParameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
@@ -253,19 +251,6 @@ def _descriptor(spec) -> ParameterDescriptor:
     return desc
 
 
-def _param_msg(name: str, value: Any) -> Parameter:
-    v = ParameterValue()
-    if isinstance(value, bool):
-        v.type, v.bool_value = ParameterType.PARAMETER_BOOL, value
-    elif isinstance(value, int):
-        v.type, v.integer_value = ParameterType.PARAMETER_INTEGER, value
-    elif isinstance(value, float):
-        v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, value
-    else:
-        v.type, v.string_value = ParameterType.PARAMETER_STRING, str(value)
-    return Parameter(name=name, value=v)
-
-
 def _multiarray(values: np.ndarray, label: str) -> Float64MultiArray:
     msg = Float64MultiArray()
     n = int(values.size)
@@ -393,8 +378,8 @@ class SimNode(Node):
         if self.recorder is None:
             return
         event = ParameterEvent(stamp=stamp(self.now_ns), node=self.get_fully_qualified_name())
-        event.new_parameters = [_param_msg(k, v) for k, v in (new or {}).items()]
-        event.changed_parameters = [_param_msg(k, v) for k, v in (changed or {}).items()]
+        event.new_parameters = [RclpyParameter(k, value=v).to_parameter_msg() for k, v in (new or {}).items()]
+        event.changed_parameters = [RclpyParameter(k, value=v).to_parameter_msg() for k, v in (changed or {}).items()]
         self._record("/parameter_events", event)
 
     def _banner(self) -> str:

@@ -195,13 +195,12 @@ def amplitude_spectrum(t: np.ndarray, x: np.ndarray) -> Spectrum:
 
 
 def _parameter_value(value: Any) -> Any:
-    """A decoded rcl_interfaces/ParameterValue as a Python value."""
-    kind = int(value.type)
-    return {1: lambda: bool(value.bool_value), 2: lambda: int(value.integer_value),
-            3: lambda: float(value.double_value), 4: lambda: str(value.string_value),
-            5: lambda: bytes(value.byte_array_value), 6: lambda: list(value.bool_array_value),
-            7: lambda: list(value.integer_array_value), 8: lambda: list(value.double_array_value),
-            9: lambda: list(value.string_array_value)}.get(kind, lambda: None)()
+    """A decoded rcl_interfaces/ParameterValue as a Python value (None when not set or unknown)."""
+    from rclpy.parameter import parameter_value_to_python
+    try:
+        return parameter_value_to_python(value)
+    except RuntimeError:  # a type this rclpy does not know
+        return None
 
 
 def natural_frequencies(params: dict[str, Any]) -> np.ndarray:

@@ -17,13 +17,12 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rclpy.parameter import parameter_value_to_python
 from rclpy.serialization import deserialize_message
 
 from ftrm_ros.bag.reader import McapRecording, RecordingFileError
 from ftrm_ros.sim.engine import Engine
 from ftrm_ros.sim.reference import reference_from_message
-
-_VALUE_FIELDS = {1: "bool_value", 2: "integer_value", 3: "double_value", 4: "string_value"}
 
 
 @dataclass
@@ -36,10 +35,6 @@ class RecordedRun:
     inputs: dict = field(default_factory=dict)     # node time [ns] -> [(kind, msg), …] in file order
     tip: list = field(default_factory=list)        # (stamp ns, w) of tip/deflection
     truncated: bool = False
-
-
-def _param_value(parameter) -> object:
-    return getattr(parameter.value, _VALUE_FIELDS[parameter.value.type])
 
 
 def _node_time(log_time: int) -> int:
@@ -71,9 +66,9 @@ def read_run(path: str | Path) -> RecordedRun:
             msg = deserialize_message(message.data, cls)
             if topic == "/parameter_events":
                 if msg.new_parameters and not run.initial:
-                    run.initial = {p.name: _param_value(p) for p in msg.new_parameters}
+                    run.initial = {p.name: parameter_value_to_python(p.value) for p in msg.new_parameters}
                 if msg.changed_parameters:
-                    run.changes.setdefault(now, {}).update({p.name: _param_value(p) for p in msg.changed_parameters})
+                    run.changes.setdefault(now, {}).update({p.name: parameter_value_to_python(p.value) for p in msg.changed_parameters})
             elif topic.endswith("/events") and msg.data == "reset":
                 run.resets.add(now)
             elif cls is JointTrajectoryPoint and topic.endswith("stage/setpoint"):
