@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
+from geometry_msgs.msg import Point
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -48,16 +48,16 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter as RclpyParameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker
 
 from ftrm_ros.bag import cdr
+from ftrm_ros.bag.reader import message_class
 from ftrm_ros.model.errors import ParameterError
 from ftrm_ros.model.stability import is_large_deflection
+from ftrm_ros.ros.topics import BY_ROLE, TOPICS
 from ftrm_ros.sim.engine import Engine
 from ftrm_ros.sim.frames import Frame
 from ftrm_ros.sim.parameters import SPEC_BY_NAME, SPECS
@@ -75,6 +75,8 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 #: Inputs: keep only a few; the newest setpoint wins at each step boundary anyway.
 INPUT_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+#: The profiles the topic table names.
+_QOS = {"stream": STREAM_QOS, "latched": LATCHED_QOS, "input": INPUT_QOS}
 
 MARKER_RATE_HZ = 30.0
 MARGINS_RATE_HZ = 10.0
@@ -302,8 +304,7 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.outbox = Outbox(self.get_logger(), self.context)
         # The high-rate streams: the outbox may shed these (never diagnostics, margins, markers).
-        self._stream_publishers = {self.pub_deflection, self.pub_position, self.pub_joints, self.pub_modes,
-                                   self.pub_clock}
+        self._stream_publishers = {self.publishers_by_role[t.role] for t in TOPICS if t.droppable}
         self._divert_until = 0.0  # monotonic time until which publishing goes through the outbox
         self._publish_share = 0.0  # share of the last tick's real time spent publishing directly
         self.diverted = 0  # times publishing went to the outbox (loop late while publishing dominated)
@@ -320,27 +321,32 @@ class SimNode(Node):
 
     # -- set-up -------------------------------------------------------------------------------
     def _setup_interfaces(self) -> None:
-        self.pub_deflection = self.create_publisher(Vector3Stamped, "tip/deflection", STREAM_QOS)
-        self.pub_position = self.create_publisher(PointStamped, "tip/position", STREAM_QOS)
-        self.pub_joints = self.create_publisher(JointState, "joint_states", STREAM_QOS)
-        self.pub_modes = self.create_publisher(Float64MultiArray, "modes", STREAM_QOS)
-        self.pub_margins = self.create_publisher(Float64MultiArray, "stability/margins", LATCHED_QOS)
-        self.pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", STREAM_QOS)
-        self.pub_marker = self.create_publisher(Marker, "beam/marker", STREAM_QOS)
-        self.pub_clock = self.create_publisher(Clock, "/clock", STREAM_QOS)
-        self.topic_deflection = self.pub_deflection.topic_name
-        self.topic_position = self.pub_position.topic_name
-        self.topic_joints = self.pub_joints.topic_name
-        self.topic_modes = self.pub_modes.topic_name
-        self.sub_setpoint = self.create_subscription(JointTrajectoryPoint, "stage/setpoint", self._on_setpoint,
-                                                     INPUT_QOS)
+        """Publishers and subscriptions from the topic table (``ftrm_ros.ros.topics``)."""
+        self.topics: dict[str, str] = {}  # role -> resolved name
+        self.publishers_by_role = {}
+        for t in TOPICS:
+            if t.direction == "out":
+                pub = self.create_publisher(message_class(t.type), t.name, _QOS[t.qos])
+                self.publishers_by_role[t.role] = pub
+                self.topics[t.role] = pub.topic_name
+        p = self.publishers_by_role
+        self.pub_deflection, self.pub_position, self.pub_joints = p["deflection"], p["position"], p["joints"]
+        self.pub_modes, self.pub_margins, self.pub_diagnostics = p["modes"], p["margins"], p["diagnostics"]
+        self.pub_marker, self.pub_clock = p["marker"], p["clock"]
+        self.topic_deflection, self.topic_position = self.topics["deflection"], self.topics["position"]
+        self.topic_joints, self.topic_modes = self.topics["joints"], self.topics["modes"]
+        setpoint, trajectory = BY_ROLE["setpoint"], BY_ROLE["trajectory"]
+        self.sub_setpoint = self.create_subscription(message_class(setpoint.type), setpoint.name, self._on_setpoint,
+                                                     _QOS[setpoint.qos])
         # Raw: a trajectory's size is checked on its bytes before anything is decoded.
-        self.sub_trajectory = self.create_subscription(JointTrajectory, "stage/trajectory", self._on_trajectory,
-                                                       INPUT_QOS, raw=True)
-        self.topic_setpoint = self.sub_setpoint.topic_name
-        self.topic_trajectory = self.sub_trajectory.topic_name
-        #: Recorded only: the reset events, so that re-simulation can replay them.
-        self.topic_events = self.resolve_topic_name("~/events")
+        self.sub_trajectory = self.create_subscription(message_class(trajectory.type), trajectory.name,
+                                                       self._on_trajectory, _QOS[trajectory.qos], raw=True)
+        self.topic_setpoint = self.topics["setpoint"] = self.sub_setpoint.topic_name
+        self.topic_trajectory = self.topics["trajectory"] = self.sub_trajectory.topic_name
+        for t in TOPICS:
+            if t.direction == "record":  # recorded only: parameter events, and resets for re-simulation
+                self.topics[t.role] = self.resolve_topic_name(t.name)
+        self.topic_events = self.topics["events"]
         self.create_service(Trigger, "reset", self._on_reset)
         self.create_service(SetBool, "pause", self._on_pause)
 
@@ -351,19 +357,8 @@ class SimNode(Node):
 
     def _register_recording(self) -> None:
         rec = self.recorder
-        for pub, cls, qos in ((self.pub_deflection, Vector3Stamped, STREAM_QOS),
-                              (self.pub_position, PointStamped, STREAM_QOS),
-                              (self.pub_joints, JointState, STREAM_QOS),
-                              (self.pub_modes, Float64MultiArray, STREAM_QOS),
-                              (self.pub_margins, Float64MultiArray, LATCHED_QOS),
-                              (self.pub_diagnostics, DiagnosticArray, STREAM_QOS),
-                              (self.pub_marker, Marker, STREAM_QOS),
-                              (self.pub_clock, Clock, STREAM_QOS)):
-            rec.add_topic(pub.topic_name, cls, qos)
-        rec.add_topic(self.topic_setpoint, JointTrajectoryPoint, INPUT_QOS)
-        rec.add_topic(self.topic_trajectory, JointTrajectory, INPUT_QOS)
-        rec.add_topic("/parameter_events", ParameterEvent, STREAM_QOS)
-        rec.add_topic(self.topic_events, String, STREAM_QOS)
+        for t in TOPICS:  # every topic of the table, in its order
+            rec.add_topic(self.topics[t.role], message_class(t.type), _QOS[t.qos])
         rec.write_metadata("ftrm_ros.sim.parameters", {k: json.dumps(v) for k, v in self.engine.config.items()})
 
     def _record(self, topic: str, msg) -> None:
@@ -380,7 +375,7 @@ class SimNode(Node):
         event = ParameterEvent(stamp=stamp(self.now_ns), node=self.get_fully_qualified_name())
         event.new_parameters = [RclpyParameter(k, value=v).to_parameter_msg() for k, v in (new or {}).items()]
         event.changed_parameters = [RclpyParameter(k, value=v).to_parameter_msg() for k, v in (changed or {}).items()]
-        self._record("/parameter_events", event)
+        self._record(self.topics["parameters"], event)
 
     def _banner(self) -> str:
         c, m = self.engine.config, self.engine.modal
@@ -786,7 +781,7 @@ class SimNode(Node):
                                    frame.drive_force[rows][:, None])),
                   (self.pub_modes, self.topic_modes, cdr.float64_multiarray(frame.eta[rows], "mode"))]
         if self.engine.config["sim.publish_clock"]:
-            topics.append((self.pub_clock, "/clock", cdr.clock(now)))
+            topics.append((self.pub_clock, self.topics["clock"], cdr.clock(now)))
         return topics
 
     def _publish_marker(self, now: int, eta: np.ndarray, stage_position: float, send: bool = True) -> None:
@@ -877,7 +872,7 @@ class SimNode(Node):
         sim.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray(status=statuses + [sim])
         msg.header.stamp = stamp(now)
-        self._publish(self.pub_diagnostics, "/diagnostics", msg, now, send)
+        self._publish(self.pub_diagnostics, self.topics["diagnostics"], msg, now, send)
 
     # -- shutdown -------------------------------------------------------------------------------
     def close(self) -> None:

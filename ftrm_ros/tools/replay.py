@@ -64,6 +64,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from ftrm_ros.bag.reader import McapRecording, RecordingFileError, message_class, qos_from_offered_profiles
+from ftrm_ros.ros import topics
 
 PROG = "replay"
 NODE_NAME = "ftrm_replay"
@@ -73,8 +74,9 @@ DEFAULT_CLOCK_HZ = 100.0
 DEFAULT_DELAY_S = 0.5
 ACK_TIMEOUT_S = 0.5
 #: Suffixes of the topics the sim *subscribes* to; not replayed unless named with --topics.
-INPUT_TOPIC_SUFFIXES = ("/stage/setpoint", "/stage/trajectory")
-PARAMETER_EVENTS = "/parameter_events"
+#: Left out by default: the node's inputs (a replay is not a controller) and its parameter events.
+INPUT_TOPIC_SUFFIXES = tuple("/" + t.name for t in topics.inputs())
+PARAMETER_EVENTS = topics.BY_ROLE["parameters"].name
 
 
 class UsageError(Exception):

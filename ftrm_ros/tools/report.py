@@ -59,23 +59,13 @@ from typing import Any
 import numpy as np
 
 from ftrm_ros.bag.reader import DamagedChunk, McapRecording, RecordingFileError, recorded_parameters
+from ftrm_ros.ros.topics import role_of
 
 PROG = "report"
 DEFAULT_SETTLE_S = 1.0
 CSV_COLUMNS = ("t_s", "tip_deflection_m", "tip_position_m", "stage_position_m", "stage_velocity_m_s",
                "drive_force_N")
 
-# Roles of the topics the report reads: (type, topic suffix) -- suffixes so that a sim started in
-# a namespace is recognised too.
-_ROLES = {
-    "deflection": ("geometry_msgs/msg/Vector3Stamped", "tip/deflection"),
-    "position": ("geometry_msgs/msg/PointStamped", "tip/position"),
-    "joints": ("sensor_msgs/msg/JointState", "joint_states"),
-    "margins": ("std_msgs/msg/Float64MultiArray", "stability/margins"),
-    "diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", "diagnostics"),
-    "parameters": ("rcl_interfaces/msg/ParameterEvent", "parameter_events"),
-    "events": ("std_msgs/msg/String", "/events"),
-}
 _BEAM_KEYS = ("beam.length", "beam.width", "beam.thickness", "beam.youngs_modulus", "beam.density",
               "beam.tip_mass", "beam.damping_ratio", "model.num_modes", "model.forcing")
 
@@ -238,13 +228,10 @@ class _Decoders:
 
 
 def _role(recording: McapRecording, channel) -> str | None:
+    """The channel's role in the node's topic table (``ftrm_ros.ros.topics``), any namespace."""
     if channel.message_encoding != "cdr":
         return None
-    type_name = recording.type_name(channel)
-    for role, (wanted_type, suffix) in _ROLES.items():
-        if type_name == wanted_type and channel.topic.endswith(suffix):
-            return role
-    return None
+    return role_of(channel.topic, recording.type_name(channel))
 
 
 def _ns(stamp) -> int:

@@ -21,6 +21,7 @@ from rclpy.parameter import parameter_value_to_python
 from rclpy.serialization import deserialize_message
 
 from ftrm_ros.bag.reader import McapRecording, RecordingFileError
+from ftrm_ros.ros.topics import role_of
 from ftrm_ros.sim.engine import Engine
 from ftrm_ros.sim.reference import reference_from_message
 
@@ -61,21 +62,22 @@ def read_run(path: str | Path) -> RecordedRun:
             cls = kinds.get(type_name)
             if cls is None:
                 continue
-            topic = channel.topic
+            role = role_of(channel.topic, type_name)
             now = _node_time(message.log_time)
+            if role not in ("parameters", "events", "setpoint", "trajectory", "deflection"):
+                continue
             msg = deserialize_message(message.data, cls)
-            if topic == "/parameter_events":
+            if role == "parameters":
                 if msg.new_parameters and not run.initial:
                     run.initial = {p.name: parameter_value_to_python(p.value) for p in msg.new_parameters}
                 if msg.changed_parameters:
-                    run.changes.setdefault(now, {}).update({p.name: parameter_value_to_python(p.value) for p in msg.changed_parameters})
-            elif topic.endswith("/events") and msg.data == "reset":
+                    run.changes.setdefault(now, {}).update(
+                        {p.name: parameter_value_to_python(p.value) for p in msg.changed_parameters})
+            elif role == "events" and msg.data == "reset":
                 run.resets.add(now)
-            elif cls is JointTrajectoryPoint and topic.endswith("stage/setpoint"):
-                run.inputs.setdefault(now, []).append(("setpoint", msg))
-            elif cls is JointTrajectory and topic.endswith("stage/trajectory"):
-                run.inputs.setdefault(now, []).append(("trajectory", msg))
-            elif cls is Vector3Stamped and topic.endswith("tip/deflection"):
+            elif role in ("setpoint", "trajectory"):
+                run.inputs.setdefault(now, []).append((role, msg))
+            elif role == "deflection":
                 run.tip.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, msg.vector.y))
         run.truncated = recording.truncated
     if not run.initial:

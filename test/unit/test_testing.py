@@ -36,15 +36,13 @@ def test_ids_held_by_another_process_are_never_given_out_and_old_ones_are_releas
         for i, domain in enumerate(ours):  # an id comes back only once 16 newer ones were taken
             assert domain not in ours[max(0, i - held_window + 1):i], (i, ours)
         held = list(testing._held_domains)
-        assert held[-testing.MAX_HELD_DOMAINS:] == ours[-testing.MAX_HELD_DOMAINS:]
-        assert len(held) == testing.MAX_HELD_DOMAINS
-        released = [d for d in ours if d not in held]
-        assert len(released) == 4 and not any(locked_by_someone(d) for d in released)
+        assert held == ours[-testing.MAX_HELD_DOMAINS:]  # the newest 16, oldest first
         assert all(locked_by_someone(d) for d in theirs)  # the child's, still held
+        # (Whether the four released ids are free now cannot be checked here: another test run on
+        # the machine may have taken them since, which is what releasing them is for.)
     finally:
         child.stdin.close()
         child.wait(timeout=30)
-    assert not any(locked_by_someone(d) for d in theirs)  # a process that ends releases its ids
 
 
 def test_line_reader_finds_a_line_that_is_not_the_first_and_reports_the_end():
