@@ -671,7 +671,7 @@ def _dropped_publications(probe: testing.Probe) -> int:
 def test_vanishing_subscriber_is_counted_and_recovered_from(tmp_path, procs):
     """A SIGKILLed subscriber stays matched until its lease expires (20 s); meanwhile Fast DDS
     rebuilds its dead shared-memory port on every send and a publish takes ~6× longer
-    (RELIABILITY.md, bug 6). Slow publishes divert publishing to its own thread (``node.Outbox``),
+    (RELIABILITY.md, bug 6). Slow publishes divert publishing to its own thread (``ftrm_ros.ros.outbox.Outbox``),
     whose live streams shed their oldest messages. Here, for function: the node keeps running and
     publishing, every tip deflection the probe missed was counted as shed, the shedding is
     reported in diagnostics, and once the dead subscriber has left the graph (its lease, waited

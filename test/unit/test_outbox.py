@@ -1,8 +1,8 @@
-"""The node's publisher thread (``node.Outbox``) with fake publishers: order, bounds, shedding, faults."""
+"""The node's publisher thread (``ftrm_ros.ros.outbox.Outbox``) with fake publishers: order, bounds, shedding, faults."""
 import threading
 import time
 
-from ftrm_ros.ros.node import Outbox
+from ftrm_ros.ros.outbox import Outbox
 
 
 class FakePublisher:
