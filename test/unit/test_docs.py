@@ -54,8 +54,9 @@ def test_the_link_check_finds_a_missing_file_and_a_missing_heading(tmp_path):
 
 def test_nothing_points_outside_the_repository():
     """The model is the project's own document: no file refers to notes kept outside the repo."""
-    outside = re.compile(r"/work/|\.\./shared|PHYSICS\.md")
+    # The patterns are spelled in pieces, so that this file does not match them itself.
+    outside = re.compile("|".join((r"/wo" r"rk/", r"\.\./sha" r"red", r"PHYS" r"ICS\.md")))
     files = tracked("*.md", "*.py", "*.txt", "*.yaml", "*.cfg", "Makefile")
-    hits = [f"{f.relative_to(ROOT)}:{n}" for f in files if f.name != "test_docs.py"
+    hits = [f"{f.relative_to(ROOT)}:{n}" for f in files
             for n, line in enumerate(f.read_text().splitlines(), 1) if outside.search(line)]
     assert not hits, hits
