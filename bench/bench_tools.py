@@ -31,13 +31,12 @@ import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ftrm_ros.testing import LineReader, executable, reserve_domain_id
+from ftrm_ros.testing import GraphNode, LineReader, executable, reserve_domain_id
 from ftrm_ros.testing import child_env as env_for
 
 TYPICAL_S = 0.020
@@ -57,30 +56,12 @@ def msg_class(type_name: str):
     return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
 
 
-class Probe:
-    """A private rclpy context in its own domain; raw subscriptions keep (monotonic time, bytes)."""
+class Probe(GraphNode):
+    """A ``GraphNode`` whose raw subscriptions keep (monotonic time, bytes)."""
 
     def __init__(self, domain_id: int):
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node("bench_tools_probe", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
         self.got: dict[str, list] = {}
-        self.event = threading.Event()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while not self._stop.is_set() and self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # noqa: BLE001 - shutdown races end the loop
-                return
+        super().__init__(domain_id, "bench_tools_probe")
 
     def subscribe(self, topic: str, type_name: str, transient_local: bool = False):
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -92,21 +73,6 @@ class Probe:
             self.got[topic].append((time.monotonic(), bytes(data)))
             self.event.set()
         self.node.create_subscription(msg_class(type_name), topic, on, qos, raw=True)
-
-    def wait_for(self, predicate, timeout: float, what: str):
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"timed out after {timeout} s waiting for {what}")
-            self.event.wait(0.02)
-            self.event.clear()
-
-    def close(self):
-        self._stop.set()
-        self._thread.join(timeout=5)
-        self.node.destroy_node()
-        self.executor.shutdown()
-        self.context.try_shutdown()
 
 
 def write_synthetic(path: Path) -> Path:

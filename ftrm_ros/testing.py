@@ -311,29 +311,19 @@ class NodeDied(RuntimeError):
     """The node under test exited while something waited for it."""
 
 
-class Probe:
-    """An rclpy context of its own in ``domain_id`` with an executor thread; keeps every
-    ``/tip/deflection`` (when the node published it, its stamp, when it arrived) and every
-    ``/diagnostics`` simulator status. ``node`` may be used to create more publishers, clients
-    and subscriptions (their callbacks run on the probe's executor thread)."""
+class GraphNode:
+    """An rclpy context of its own in ``domain_id``, one node in it and an executor thread that
+    spins it; ``event`` is set by callbacks (``wait_for`` wakes on it). The base of the probes
+    that tests and bench scripts put beside a node under test."""
 
-    def __init__(self, domain_id: int, name: str = "flood_probe"):
+    def __init__(self, domain_id: int, name: str):
         import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import Vector3Stamped
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node(name, context=self.context)
-        self.arrivals: list[tuple[float, int, float]] = []  # (published, stamp [ns], received), monotonic s
-        self._wall_minus_monotonic = time.time() - time.monotonic()
-        self.diagnostics: list[tuple[float, dict]] = []
         self.event = threading.Event()
-        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        self.node.create_subscription(Vector3Stamped, "/tip/deflection", self._on_tip, qos)
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._stop = threading.Event()
@@ -344,8 +334,45 @@ class Probe:
         while not self._stop.is_set() and self.context.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # noqa: BLE001 - shutdown races
+            except Exception:  # noqa: BLE001 - shutdown races end the loop
                 return
+
+    def wait_for(self, predicate, timeout: float, what: str, alive=None):
+        """Wait until ``predicate()``, woken by each message; ``NodeDied`` when ``alive()`` turns
+        false, ``TimeoutError`` (naming ``what``) at the deadline."""
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if alive is not None and not alive():
+                raise NodeDied(f"the node exited while waiting for {what}")
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
+            self.event.wait(0.05)
+            self.event.clear()
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+class Probe(GraphNode):
+    """A ``GraphNode`` that keeps every ``/tip/deflection`` (when the node published it, its stamp,
+    when it arrived) and every ``/diagnostics`` simulator status. ``node`` may be used to create
+    more publishers, clients and subscriptions (their callbacks run on the probe's executor thread)."""
+
+    def __init__(self, domain_id: int, name: str = "flood_probe"):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import Vector3Stamped
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        self.arrivals: list[tuple[float, int, float]] = []  # (published, stamp [ns], received), monotonic s
+        self._wall_minus_monotonic = time.time() - time.monotonic()
+        self.diagnostics: list[tuple[float, dict]] = []
+        super().__init__(domain_id, name)
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.node.create_subscription(Vector3Stamped, "/tip/deflection", self._on_tip, qos)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
 
     def _on_tip(self, msg, info):
         # The writer's source timestamp (system clock) on the monotonic scale: when the node
@@ -368,25 +395,6 @@ class Probe:
         if not self.diagnostics:
             raise AssertionError(f"no /diagnostics from the node yet{' (' + what + ')' if what else ''}")
         return self.diagnostics[-1][1][key]
-
-    def wait_for(self, predicate, timeout: float, what: str, alive=None):
-        """Wait until ``predicate()``, woken by each message; ``NodeDied`` when ``alive()`` turns
-        false, ``TimeoutError`` (naming ``what``) at the deadline."""
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            if alive is not None and not alive():
-                raise NodeDied(f"the node exited while waiting for {what}")
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
-            self.event.wait(0.05)
-            self.event.clear()
-
-    def close(self):
-        self._stop.set()
-        self._thread.join(timeout=5)
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.context.try_shutdown()
 
 
 def subscription_matched(node, subscription, publisher_node: str) -> bool:
