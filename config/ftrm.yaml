@@ -2,7 +2,7 @@
 #   ros2 run ftrm_ros sim --ros-args --params-file config/ftrm.yaml
 # Values are the paper's (Liu et al. 2015, Section 3) in SI units. See README.md for each one's
 # unit, range, and whether it applies live or at the next `reset`.
-ftrm_sim:
+/**:                         # any node name and namespace (-r __node:=..., -r __ns:=/arm1)
   ros__parameters:
     beam:
       length: 0.575          # L [m]
@@ -38,8 +38,14 @@ ftrm_sim:
       publish_rate: 1000.0   # [Hz]
       realtime_factor: 1.0   # 1 = wall clock, 0 = as fast as possible
       duration: 0.0          # [s] of simulated time, 0 = until stopped
-      publish_clock: false
+      publish_clock: true    # /clock with the simulation time; consumers: use_sim_time:=true
+      clock_rate: 100.0      # [Hz] of /clock, on the simulation clock
+      realtime_priority: 0   # SCHED_FIFO priority of the physics thread, 0 = off
+      lock_memory: false     # mlockall the process
+      spin_before_deadline: 0.0 # [s] busy-wait before each publish deadline, 0 = sleep
     record:
       path: ""               # MCAP file or folder; empty = off
     replay:
       input: ""              # MCAP file to re-simulate and check bit for bit; empty = off
+    viz:
+      foxglove_port: 0       # live Foxglove WebSocket server on 127.0.0.1, 0 = off

@@ -143,6 +143,17 @@ PathLike = Union[str, "os.PathLike[str]"]
 # Output path
 # --------------------------------------------------------------------------------------------
 
+def _make_folder(folder: Path) -> None:
+    """Create ``folder`` and its parents if missing; an error names the path that failed."""
+    if folder.is_dir():
+        return
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise type(err)(err.errno, f"cannot create the recording folder ({err.strerror})",
+                        str(err.filename or folder)) from None
+
+
 def resolve_output_path(path: PathLike, now: datetime | None = None) -> Path:
     """Return the absolute path of the MCAP file to create for the user-given ``path``.
 
@@ -152,9 +163,11 @@ def resolve_output_path(path: PathLike, now: datetime | None = None) -> Path:
     - otherwise ``path`` names the file; ``.mcap`` is appended unless it already ends so (like
       rosbag2 does). An existing file is never overwritten: :class:`FileExistsError`.
 
-    A missing folder raises :class:`FileNotFoundError`, a folder without write permission (or on
-    a read-only file system) :class:`PermissionError`; every error names the path. ``~`` is
-    expanded. The check is advisory: :class:`McapRecorder` creates the file with ``O_EXCL``.
+    Missing folders are created (with their parents, as ``ros2 bag record -o`` does); where that
+    fails, the :class:`OSError` of the failing ``mkdir`` (e.g. :class:`PermissionError`,
+    :class:`NotADirectoryError` below a file) names the path. A folder without write permission
+    (or on a read-only file system) raises :class:`PermissionError`. ``~`` is expanded. The check
+    is advisory: :class:`McapRecorder` creates the file with ``O_EXCL``.
     """
     raw = os.fspath(path)
     if not raw:
@@ -162,8 +175,7 @@ def resolve_output_path(path: PathLike, now: datetime | None = None) -> Path:
     given = Path(raw).expanduser()
     if raw.endswith(("/", os.sep)) or given.is_dir():
         folder = given
-        if not folder.is_dir():
-            raise FileNotFoundError(errno.ENOENT, "recording folder does not exist", str(folder))
+        _make_folder(folder)
         stamp = (now if now is not None else datetime.now()).strftime("%Y%m%d_%H%M%S")
         target = folder / f"{FILE_NAME_PREFIX}{stamp}{FILE_EXTENSION}"
         for counter in itertools.count(1):
@@ -176,9 +188,7 @@ def resolve_output_path(path: PathLike, now: datetime | None = None) -> Path:
         if os.path.lexists(target):
             raise FileExistsError(errno.EEXIST, "refusing to overwrite existing file", str(target))
         folder = target.parent
-        if not folder.is_dir():
-            raise FileNotFoundError(
-                errno.ENOENT, "folder for the recording does not exist", str(folder))
+        _make_folder(folder)
     if not os.access(folder, os.W_OK | os.X_OK):
         raise PermissionError(errno.EACCES, "recording folder is not writable", str(folder))
     return target.absolute()

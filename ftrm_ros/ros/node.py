@@ -33,29 +33,21 @@ import time
 from typing import Any
 
 import numpy as np
-from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterEvent,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import ParameterEvent, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter as RclpyParameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-from visualization_msgs.msg import Marker
 
 from ftrm_ros.bag import cdr
 from ftrm_ros.bag.reader import message_class
 from ftrm_ros.model.errors import ParameterError
 from ftrm_ros.model.stability import is_large_deflection
+from ftrm_ros.ros import diagnostics, params, realtime
+from ftrm_ros.ros.messages import BeamMarker, descriptor, multiarray, stamp
 from ftrm_ros.ros.outbox import Outbox
 from ftrm_ros.ros.topics import BY_ROLE, TOPICS
 from ftrm_ros.sim.engine import Engine
@@ -75,13 +67,16 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 #: Inputs: keep only a few; the newest setpoint wins at each step boundary anyway.
 INPUT_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+#: Setpoints: best effort, so that both reliable publishers and best-effort ones (the sensor-data
+#: QoS many controllers use) match; a lost setpoint is superseded by the next one anyway.
+SETPOINT_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
+                          durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 #: The profiles the topic table names.
-_QOS = {"stream": STREAM_QOS, "latched": LATCHED_QOS, "input": INPUT_QOS}
+_QOS = {"stream": STREAM_QOS, "latched": LATCHED_QOS, "input": INPUT_QOS, "setpoint": SETPOINT_QOS}
 
 MARKER_RATE_HZ = 30.0
 MARGINS_RATE_HZ = 10.0
 DIAGNOSTICS_RATE_HZ = 1.0
-MARKER_POINTS = 21
 MAX_CATCH_UP_S = 0.25
 #: A wake-up later than one publish period plus this counts as a step overrun.
 OVERRUN_S = 0.002
@@ -103,46 +98,18 @@ PUBLISH_SHARE = 0.3
 DIVERT_S = 1.0
 
 
-_LEVEL = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN, "ERROR": DiagnosticStatus.ERROR}
-
-
-def stamp(ns: int) -> Time:
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def _descriptor(spec) -> ParameterDescriptor:
-    unit = f" [{spec.unit}]" if spec.unit else ""
-    when = {"live": "applies live, at the next step", "reset": "applies at the next reset",
-            "start": "read at start-up"}[spec.applies]
-    extra = "one of: " + ", ".join(spec.choices) if spec.choices else ""
-    # dynamic_typing: `ros2 param set … 30` (an integer) is accepted for a double, and a wrong type
-    # is refused by the node's own check, whose reason names the parameter and the allowed values.
-    desc = ParameterDescriptor(description=f"{spec.description}{unit}; {when}", additional_constraints=extra,
-                               read_only=spec.applies == "start", dynamic_typing=True)
-    if spec.kind is float and spec.low is not None:
-        desc.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high))]
-    elif spec.kind is int and spec.low is not None:
-        desc.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)]
-    return desc
-
-
-def _multiarray(values: np.ndarray, label: str) -> Float64MultiArray:
-    msg = Float64MultiArray()
-    n = int(values.size)
-    msg.layout.dim = [MultiArrayDimension(label=label, size=n, stride=n)]
-    msg.data = values.astype(float).tolist()
-    return msg
-
-
 class SimNode(Node):
     """The FTRM simulator node. Build, then spin; ``done`` turns true when sim.duration is reached."""
 
     def __init__(self, *, context=None, recorder_factory=None, **kwargs):
         super().__init__(NODE_NAME, context=context, **kwargs)
-        for spec in SPECS:
-            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
-        initial = {spec.name: self.get_parameter(spec.name).value for spec in SPECS}
-        self.engine = Engine(initial)  # raises ParameterError for a bad params file: fail at start
+        try:
+            initial = self._declare_parameters()
+            self.engine = Engine(initial)  # raises ParameterError for a bad params file: fail at start
+            self.viz = self._start_foxglove(initial["viz.foxglove_port"])
+        except ParameterError:
+            Node.destroy_node(self)
+            raise
         self._dt_ns = int(round(self.engine.dt * 1e9))
         self.done = False
         # Queued by the executor's callbacks, taken by the physics thread at a step boundary.
@@ -156,15 +123,15 @@ class SimNode(Node):
         self.paused = False
         self._queued_pause: bool | None = None
         self.overruns = 0
-        self._overruns_reported = 0
-        self._lost_reported = 0.0
         self.lost_real_time_s = 0.0
+        self.health = diagnostics.Health()
+        self._paused_report_wall = 0.0  # monotonic time of the last diagnostics while paused
         self.rejected_inputs = 0
         self._rtf_window: list[tuple[float, int]] = []
         self._last_tick: float | None = None
         self._active_wall_s = 0.0
         self._setup_interfaces()
-        self._shape_cache_version = -1
+        self._marker = BeamMarker()
         self._first_step_wall: float | None = None  # monotonic time of the first and last block
         self._last_step_wall: float | None = None
         self._close_recording_s = 0.0
@@ -174,14 +141,14 @@ class SimNode(Node):
             self.recorder = (recorder_factory or self._default_recorder)(path)
             self._register_recording()
             self._record_parameters(new=initial)
+        self._realtime_setup(initial)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.outbox = Outbox(self.get_logger(), self.context)
         # The high-rate streams: the outbox may shed these (never diagnostics, margins, markers).
-        self._stream_publishers = {self.publishers_by_role[t.role] for t in TOPICS if t.droppable}
+        self._stream_publishers = {pub for role, pub in self.publishers_by_role.items() if BY_ROLE[role].droppable}
         self._divert_until = 0.0  # monotonic time until which publishing goes through the outbox
         self._publish_share = 0.0  # share of the last tick's real time spent publishing directly
         self.diverted = 0  # times publishing went to the outbox (loop late while publishing dominated)
-        self._dropped_reported = self._failed_reported = 0  # outbox counters at the last diagnostics
         self._choose_publishing()
         self._anchor()
         self._last_tick = self._anchor_wall  # the run's wall time counts from the anchor
@@ -193,19 +160,77 @@ class SimNode(Node):
         self._loop.start()
 
     # -- set-up -------------------------------------------------------------------------------
+    def _declare_parameters(self) -> dict[str, Any]:
+        """Check the start-up overrides (``ftrm_ros.ros.params``), declare the table's parameters,
+        and return their initial values. Raises :class:`ParameterError` for a misspelled own name."""
+        # rclpy keeps the overrides meant for this node (params files, -p) here; no public getter.
+        overrides = {name: p.value for name, p in getattr(self, "_parameter_overrides", {}).items()}
+        foreign = params.check_overrides(overrides)
+        if foreign:
+            self.get_logger().warning(f"ignoring parameters that are not ftrm_sim's: {', '.join(foreign)}")
+        for spec in SPECS:
+            self.declare_parameter(spec.name, spec.default, descriptor(spec))
+        doubles = params.coerce([self.get_parameter(spec.name) for spec in SPECS if spec.kind is float])
+        retyped = [p for p in doubles if type(self.get_parameter(p.name).value) is not float]
+        if retyped:  # e.g. -p sim.duration:=10: stored as the double the descriptor says
+            self.set_parameters(retyped)
+        self.add_pre_set_parameters_callback(params.coerce)
+        return {spec.name: self.get_parameter(spec.name).value for spec in SPECS}
+
+    def _start_foxglove(self, port: int):
+        """The live Foxglove server of ``viz.foxglove_port`` (None when 0), advertising every
+        published topic; a port in use or a missing foxglove-sdk refuses the parameter."""
+        if not port:
+            return None
+        try:
+            from ftrm_ros.ros.foxglove_live import FoxgloveLive, FoxgloveLiveError
+        except ImportError as err:
+            raise ParameterError("viz.foxglove_port", port, f"needs foxglove-sdk (pip install foxglove-sdk): {err}") from None
+        try:
+            viz = FoxgloveLive(port, name=self.get_fully_qualified_name())
+        except FoxgloveLiveError as err:
+            raise ParameterError("viz.foxglove_port", port, str(err)) from None
+        for t in TOPICS:
+            if t.direction == "out":
+                viz.add_topic(self.resolve_topic_name(t.name), message_class(t.type))
+        self.get_logger().info(f"Foxglove: open {viz.url} (Open connection → Foxglove WebSocket)")
+        return viz
+
+    def _check_undeclared_parameters(self, parameter_list: list) -> None:
+        """rclpy's check, with a reason that names the parameter and the closest valid name (rclpy
+        6-7 lists none: ``Invalid access to undeclared parameter(s): []``)."""
+        for p in parameter_list:
+            if isinstance(p, RclpyParameter) and not self.has_parameter(p.name):
+                raise params.UndeclaredParameter(p.name, p.value)
+        super()._check_undeclared_parameters(parameter_list)
+
+    def _realtime_setup(self, initial: dict[str, Any]) -> None:
+        """Memory locking now (``sim.lock_memory``); the physics thread's priority when it starts."""
+        self._spin_s = initial["sim.spin_before_deadline"]
+        self._priority = initial["sim.realtime_priority"]
+        if initial["sim.lock_memory"]:
+            refused = realtime.lock_memory()
+            if refused:
+                self.get_logger().warning(f"sim.lock_memory: {refused}")
+
     def _setup_interfaces(self) -> None:
         """Publishers and subscriptions from the topic table (``ftrm_ros.ros.topics``)."""
         self.topics: dict[str, str] = {}  # role -> resolved name
         self.publishers_by_role = {}
         for t in TOPICS:
-            if t.direction == "out":
+            if t.direction == "out" and t.role != "clock":
                 pub = self.create_publisher(message_class(t.type), t.name, _QOS[t.qos])
                 self.publishers_by_role[t.role] = pub
                 self.topics[t.role] = pub.topic_name
         p = self.publishers_by_role
         self.pub_deflection, self.pub_position, self.pub_joints = p["deflection"], p["position"], p["joints"]
         self.pub_modes, self.pub_margins, self.pub_diagnostics = p["modes"], p["margins"], p["diagnostics"]
-        self.pub_marker, self.pub_clock = p["marker"], p["clock"]
+        self.pub_marker = p["marker"]
+        # /clock is advertised only while it is published (sim.publish_clock, default on).
+        self.pub_clock = None
+        self.topics["clock"] = self.resolve_topic_name(BY_ROLE["clock"].name)
+        if self.engine.config["sim.publish_clock"]:
+            self._clock_publisher()
         self.topic_deflection, self.topic_position = self.topics["deflection"], self.topics["position"]
         self.topic_joints, self.topic_modes = self.topics["joints"], self.topics["modes"]
         setpoint, trajectory = BY_ROLE["setpoint"], BY_ROLE["trajectory"]
@@ -222,6 +247,16 @@ class SimNode(Node):
         self.topic_events = self.topics["events"]
         self.create_service(Trigger, "reset", self._on_reset)
         self.create_service(SetBool, "pause", self._on_pause)
+
+    def _clock_publisher(self):
+        """The /clock publisher, created the first time /clock is on (then kept)."""
+        if self.pub_clock is None:
+            clock = BY_ROLE["clock"]
+            self.pub_clock = self.create_publisher(message_class(clock.type), clock.name, _QOS[clock.qos])
+            self.publishers_by_role["clock"] = self.pub_clock
+            if hasattr(self, "_stream_publishers"):
+                self._stream_publishers.add(self.pub_clock)
+        return self.pub_clock
 
     def _default_recorder(self, path: str):
         from ftrm_ros.bag.writer import McapRecorder
@@ -276,17 +311,23 @@ class SimNode(Node):
         return max(1, int(round(1.0 / (self.engine.config["sim.publish_rate"] * self.engine.dt))))
 
     # -- callbacks ------------------------------------------------------------------------------
-    def _on_set_parameters(self, params: list) -> SetParametersResult:
-        changes = {p.name: p.value for p in params}
+    def _on_set_parameters(self, parameters: list) -> SetParametersResult:
+        """Validate now, apply at the next step boundary. rclpy's own parameters (``use_sim_time``)
+        pass through to rclpy: the loop keeps its wall-clock pacing whatever they say."""
+        changes = {p.name: p.value for p in parameters if p.name not in params.ROS_PARAMETERS}
         try:
             for name in changes:
                 if name not in SPEC_BY_NAME:
-                    raise ParameterError(name, changes[name], "is not a parameter of ftrm_sim")
+                    raise params.unknown(name, changes[name])
                 if SPEC_BY_NAME[name].applies == "start":
                     raise ParameterError(name, changes[name], "is read only once at start-up")
-            with self._queue_lock:
-                self.engine.check({**self._queued_params, **changes})
-                self._queued_params.update(changes)
+            if changes:
+                with self._queue_lock:
+                    try:
+                        self.engine.check({**self._queued_params, **changes})
+                    except ParameterError as err:
+                        raise params.reword(err, changes) from None
+                    self._queued_params.update(changes)
         except ParameterError as err:
             self.get_logger().warning(f"rejected parameters: {err}", throttle_duration_sec=1.0)
             return SetParametersResult(successful=False, reason=str(err))
@@ -389,6 +430,8 @@ class SimNode(Node):
                     moved = True
                 if any(n.startswith(("disturbance.", "stability.")) for n in changes):
                     self._publish_margins()
+                if changes.get("sim.publish_clock"):
+                    self._clock_publisher()
         if after.reset_error is not None:
             self.get_logger().error(f"reset failed, state kept: {after.reset_error} (the pending value stays "
                                     "pending: set it again to a value that builds)")
@@ -412,10 +455,13 @@ class SimNode(Node):
         is logged, and ends the node (``done``) rather than leaving it running half-dead.
         """
         try:
+            refused = realtime.set_fifo_priority(self._priority)
+            if refused:
+                self.get_logger().warning(f"sim.realtime_priority: {refused}; running with normal scheduling")
             while not self._stop.is_set() and not self.done and self.context.ok():
                 wait = self._tick()
                 if wait > 0:
-                    self._stop.wait(wait)
+                    realtime.wait_until(time.monotonic() + wait, self._stop, self._spin_s)
         except BaseException as exc:  # noqa: BLE001 - reported, then the node ends
             if self.context.ok() and not self._stop.is_set():
                 self.loop_error = exc
@@ -431,6 +477,9 @@ class SimNode(Node):
         self._last_tick = now
         if self.paused:
             self._apply_boundary()  # parameters, reset and resume still apply while paused
+            if self.paused and now - self._paused_report_wall >= 1.0 / DIAGNOSTICS_RATE_HZ:
+                self._paused_report_wall = now  # diagnostics go on at 1 Hz of wall time, "paused"
+                self._publish_diagnostics(self.now_ns, self.engine.tip_deflection)
             if self.outbox.pending:
                 self.outbox.kick()
             return 0.01
@@ -495,9 +544,9 @@ class SimNode(Node):
         room = getattr(self.recorder, "max_queue", None)
         if room is not None:
             every = self._publish_every()
-            topics = 5 if eng.config["sim.publish_clock"] else 4
-            rare_per_step = (MARKER_RATE_HZ + MARGINS_RATE_HZ + DIAGNOSTICS_RATE_HZ) * eng.dt
-            steps = min(steps, int((room // 2) / (topics / every + rare_per_step)))
+            clock_hz = eng.config["sim.clock_rate"] if eng.config["sim.publish_clock"] else 0.0
+            rare_per_step = (MARKER_RATE_HZ + MARGINS_RATE_HZ + DIAGNOSTICS_RATE_HZ + clock_hz) * eng.dt
+            steps = min(steps, int((room // 2) / (4 / every + rare_per_step)))
         return max(1, steps)
 
     def _run_block(self, limit: int, every: int, one_period: bool) -> int:
@@ -525,44 +574,47 @@ class SimNode(Node):
     def _emit(self, frame: Frame, every: int) -> None:
         """Hand a block's outputs to the sinks, in step order: the DDS publishers and the recording.
 
-        The high-rate topics (every ``every`` steps) become CDR rows for the whole block at once
-        (``ftrm_ros.bag.cdr``) and go to the recorder as batches; markers, margins and diagnostics
-        are built at their own steps. As fast as possible, nothing is published on a topic that no
-        subscriber matches (a latched margins message is republished only when it changes).
+        The high-rate topics (every ``every`` steps; ``/clock`` at ``sim.clock_rate``) become CDR
+        rows for the whole block at once (``ftrm_ros.bag.cdr``) and go to the recorder as one batch,
+        which writes them in log-time order; markers, margins and diagnostics are built at their
+        own steps. As fast as possible, nothing is published on a topic that no subscriber matches
+        (a latched margins message is republished only when it changes).
         """
         now = self._time_offset_ns + frame.steps * self._dt_ns
-        rows = np.flatnonzero(frame.steps % every == 0)
-        rare = [(j, kind) for j, _, kind in sorted(
-            (int(j), rank, kind) for rank, (kind, rate) in enumerate(
-                (("marker", MARKER_RATE_HZ), ("margins", MARGINS_RATE_HZ), ("diagnostics", DIAGNOSTICS_RATE_HZ)))
-            for j in np.flatnonzero(now % int(round(1e9 / rate)) < self._dt_ns))]
+        rare = self._rare_steps(now)
         rec = self.recorder
-        wanted = rows.size and (rec is not None or self._realtime
-                                or any(pub.get_subscription_count() for pub in self._stream_publishers))
-        streams = self._stream_rows(frame, rows, now[rows]) if wanted else []
-        live = [(pub, data) for pub, _, data in streams if self._realtime or pub.get_subscription_count()]
-        bulk = rec is not None and hasattr(rec, "write_rows")
+        streams = self._stream_rows(frame, now, every)
+        live = [(pub, idx, data) for pub, _, idx, data in streams if self._realtime or pub.get_subscription_count()]
         if rec is not None and not self._realtime:
-            self._wait_for_recorder(len(streams) * rows.size + len(rare))
-        # One batch for the recorder: it writes the block's messages in log-time order.
-        with rec.batch() if bulk else contextlib.nullcontext():
-            if bulk:
-                log_times = np.maximum(now[rows], 1)
-                for _, topic, data in streams:
+            self._wait_for_recorder(sum(idx.size for _, _, idx, _ in streams) + len(rare))
+        with rec.batch() if rec is not None else contextlib.nullcontext():
+            for _, topic, idx, data in streams:
+                log_times = np.maximum(now[idx], 1)
+                if rec is not None:
                     rec.write_rows(topic, data, log_times)
-            per_row = bool(live) or (rec is not None and not bulk)
-            i = 0
-            for j, kind in [*rare, (len(frame), None)]:
-                if per_row:
-                    while i < rows.size and rows[i] <= j:
-                        if rec is not None and not bulk:
-                            for _, topic, data in streams:
-                                rec.write(topic, data[i].tobytes(), max(int(now[rows[i]]), 1))
-                        for pub, data in live:
-                            self._send(pub, data[i].tobytes())
-                        i += 1
-                if kind is not None:
+                if self.viz is not None:
+                    self.viz.write_rows(topic, data, log_times)
+            if not live:
+                for j, kind in rare:
                     self._publish_rare(kind, frame, j, int(now[j]))
+                return
+            # Live: every message in step order, the streams (in table order) before the rare ones.
+            events = [(int(j), k, i) for k, (_, idx, _) in enumerate(live) for i, j in enumerate(idx.tolist())]
+            events += [(j, len(live) + rank, kind) for rank, (j, kind) in enumerate(rare)]
+            for j, k, item in sorted(events):
+                if k < len(live):
+                    pub, _, data = live[k]
+                    self._send(pub, data[item].tobytes())
+                else:
+                    self._publish_rare(item, frame, j, int(now[j]))
+
+    def _rare_steps(self, now: np.ndarray) -> list[tuple[int, str]]:
+        """(step in the frame, kind) of the markers, margins and diagnostics due in a block, in
+        step order and, at one step, in that order."""
+        due = [(int(j), rank, kind) for rank, (kind, rate) in enumerate(
+            (("marker", MARKER_RATE_HZ), ("margins", MARGINS_RATE_HZ), ("diagnostics", DIAGNOSTICS_RATE_HZ)))
+            for j in np.flatnonzero(now % int(round(1e9 / rate)) < self._dt_ns)]
+        return [(j, kind) for j, _, kind in sorted(due)]
 
     def _wait_for_recorder(self, count: int) -> None:
         """As fast as possible nothing may be lost: wait until the recorder's queue has room for
@@ -579,7 +631,7 @@ class SimNode(Node):
     def _publish_rare(self, kind: str, frame: Frame, j: int, now: int) -> None:
         pub = {"marker": self.pub_marker, "margins": self.pub_margins, "diagnostics": self.pub_diagnostics}[kind]
         send = self._realtime or pub.get_subscription_count() > 0
-        if not send and self.recorder is None:
+        if not send and self.recorder is None and not (self.viz is not None and self.viz.has_subscribers(pub.topic_name)):
             return  # as fast as possible with nobody listening (latched margins stay current: they
             # are published whenever they change, ``_apply_boundary``)
         if kind == "marker":
@@ -593,11 +645,14 @@ class SimNode(Node):
     def _publish(self, pub, topic: str, msg, at_ns: int | None = None, send: bool = True) -> None:
         """Publish ``msg`` (``_send``, unless not ``send``) and record it at ``at_ns`` (default:
         now), serialised once."""
-        data = msg if self.recorder is None else serialize_message(msg)
+        data = msg if self.recorder is None and self.viz is None else serialize_message(msg)
         if send:
             self._send(pub, data)
+        log_time = max(self.now_ns if at_ns is None else at_ns, 1)
         if self.recorder is not None:
-            self.recorder.write(topic, data, max(self.now_ns if at_ns is None else at_ns, 1))
+            self.recorder.write(topic, data, log_time)
+        if self.viz is not None:
+            self.viz.write(topic, data, log_time)
 
     def _send(self, pub, data) -> None:
         """Publish a message or its CDR bytes, directly or through the ``Outbox`` while the
@@ -640,48 +695,44 @@ class SimNode(Node):
             return
         self._publish_direct = (not self._realtime or time.monotonic() >= self._divert_until) and outbox.idle
 
-    def _stream_rows(self, frame: Frame, rows: np.ndarray, now: np.ndarray) -> list:
-        """(publisher, topic, CDR rows) of the high-rate topics at ``rows`` of ``frame``, stamped
-        ``now`` [ns]: published and recorded as the same bytes."""
-        w = frame.tip[rows]
-        s = frame.stage_position[rows]
-        zeros = np.zeros(rows.size)
-        topics = [(self.pub_deflection, self.topic_deflection, cdr.vector3_stamped(now, zeros, w, zeros, "stage")),
-                  (self.pub_position, self.topic_position,
-                   cdr.point_stamped(now, np.full(rows.size, self.engine.modal.beam.length), s + w, zeros, "world")),
-                  (self.pub_joints, self.topic_joints,
-                   cdr.joint_state(now, ("stage",), s[:, None], frame.stage_velocity[rows][:, None],
-                                   frame.drive_force[rows][:, None])),
-                  (self.pub_modes, self.topic_modes, cdr.float64_multiarray(frame.eta[rows], "mode"))]
-        if self.engine.config["sim.publish_clock"]:
-            topics.append((self.pub_clock, self.topics["clock"], cdr.clock(now)))
-        return topics
+    def _stream_rows(self, frame: Frame, now: np.ndarray, every: int) -> list:
+        """(publisher, topic, row indices into ``frame``, CDR rows) of the high-rate topics due in
+        ``frame`` (stamped ``now`` [ns]) that anyone takes: the recording, real-time publishing,
+        or a matched subscriber. Published and recorded as the same bytes."""
+        rec, realtime_, viz = self.recorder, self._realtime, self.viz
+
+        def wanted(pub) -> bool:
+            return (rec is not None or realtime_ or pub.get_subscription_count() > 0
+                    or (viz is not None and viz.has_subscribers(pub.topic_name)))
+        out = []
+        rows = np.flatnonzero(frame.steps % every == 0)
+        if rows.size and any(wanted(pub) for pub in (self.pub_deflection, self.pub_position, self.pub_joints,
+                                                     self.pub_modes)):
+            t, w, s = now[rows], frame.tip[rows], frame.stage_position[rows]
+            zeros = np.zeros(rows.size)
+            out += [(self.pub_deflection, self.topic_deflection, rows, cdr.vector3_stamped(t, zeros, w, zeros, "stage")),
+                    (self.pub_position, self.topic_position, rows,
+                     cdr.point_stamped(t, np.full(rows.size, self.engine.modal.beam.length), s + w, zeros, "world")),
+                    (self.pub_joints, self.topic_joints, rows,
+                     cdr.joint_state(t, ("stage",), s[:, None], frame.stage_velocity[rows][:, None],
+                                     frame.drive_force[rows][:, None])),
+                    (self.pub_modes, self.topic_modes, rows, cdr.float64_multiarray(frame.eta[rows], "mode"))]
+        config = self.engine.config
+        if config["sim.publish_clock"] and self.pub_clock is not None:
+            clock_every = max(1, int(round(1.0 / (config["sim.clock_rate"] * self.engine.dt))))
+            ticks = np.flatnonzero(frame.steps % clock_every == 0)
+            if ticks.size and wanted(self.pub_clock):
+                out.append((self.pub_clock, self.topics["clock"], ticks, cdr.clock(now[ticks])))
+        return out
 
     def _publish_marker(self, now: int, eta: np.ndarray, stage_position: float, send: bool = True) -> None:
         eng = self.engine
-        if self._shape_cache_version != eng.margins_version:
-            self._marker_x = np.linspace(0.0, eng.modal.beam.length, MARKER_POINTS)
-            self._marker_shape = eng.modal.shape_ratio(self._marker_x)  # (n, points)
-            self._shape_cache_version = eng.margins_version
-            marker = Marker()
-            marker.header.frame_id = "world"
-            marker.ns, marker.id = "ftrm_beam", 0
-            marker.type, marker.action = Marker.LINE_STRIP, Marker.ADD
-            marker.pose.orientation.w = 1.0
-            marker.scale.x = 0.005
-            marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.2, 0.6, 1.0, 1.0
-            marker.points = [Point(x=float(x), y=0.0, z=0.0) for x in self._marker_x]
-            self._marker = marker  # built once, its stamp and points' y refilled each time
-        marker = self._marker
-        marker.header.stamp = stamp(now)
-        for point, wi in zip(marker.points, (stage_position + self._marker_shape.T @ eta).tolist()):
-            point.y = wi
+        marker = self._marker.message(eng.modal, eng.margins_version, now, eta, stage_position)
         self._publish(self.pub_marker, self.pub_marker.topic_name, marker, now, send)
 
     def _publish_margins(self, at_ns: int | None = None, send: bool = True) -> None:
-        msg = _multiarray(self.engine.margins.margin, "mode")
+        msg = multiarray(self.engine.margins.margin, "mode")
         self._publish(self.pub_margins, self.pub_margins.topic_name, msg, at_ns, send)
-
 
     def run_realtime_factor(self) -> float:
         """Simulated time over the wall time spent running (pauses excluded), since start-up."""
@@ -694,44 +745,27 @@ class SimNode(Node):
         (w0, s0), (w1, s1) = self._rtf_window[max(0, len(self._rtf_window) - 100)], self._rtf_window[-1]
         return (s1 - s0) * 1e-9 / (w1 - w0) if w1 > w0 else 0.0
 
+    def _lag_s(self) -> float:
+        """How far the loop is behind its schedule now [s] (0 as fast as possible or paused)."""
+        rtf = self.engine.config["sim.realtime_factor"]
+        if rtf <= 0 or self.paused:
+            return 0.0
+        due = self._anchor_wall + (self.engine.step_index - self._anchor_step) * self.engine.dt / rtf
+        return max(0.0, time.monotonic() - due)
+
     def _publish_diagnostics(self, now: int, tip: float, send: bool = True) -> None:
+        """``/diagnostics`` (``ftrm_ros.ros.diagnostics``): the modes' margins and the loop's health."""
         eng = self.engine
-        mg = eng.margins
-        tolerance = eng.config["stability.tolerance"]
-        statuses = []
-        for n, level in enumerate(mg.status(tolerance)):
-            st = DiagnosticStatus(level=_LEVEL[level], name=f"{NODE_NAME}: mode {n + 1}", hardware_id=NODE_NAME)
-            st.message = {"OK": "outside the resonance band", "WARN": "near the resonance band",
-                          "ERROR": "inside the resonance band"}[level]
-            st.values = [KeyValue(key=k, value=f"{v:.6g}") for k, v in (
-                ("omega_n [rad/s]", mg.omega[n]), ("detuning [rad/s]", mg.detuning[n]),
-                ("band_half_width [rad/s]", mg.half_width[n]), ("margin [rad/s]", mg.margin[n]),
-                ("amplification", mg.amplification[n]), ("predicted_amplitude [m]", mg.predicted_amplitude[n]))]
-            st.values.append(KeyValue(key="criterion", value=mg.criterion))
-            statuses.append(st)
+        prefix = self.get_fully_qualified_name()
         large = is_large_deflection(tip, eng.modal.beam.length)
-        recent_overruns = self.overruns - self._overruns_reported
-        self._overruns_reported = self.overruns
-        late = recent_overruns > 0 or self.lost_real_time_s > self._lost_reported
-        self._lost_reported = self.lost_real_time_s
-        shedding = self.outbox.dropped > self._dropped_reported
-        self._dropped_reported = self.outbox.dropped
-        failing = self.outbox.errors > self._failed_reported
-        self._failed_reported = self.outbox.errors
-        sim = DiagnosticStatus(name=f"{NODE_NAME}: simulator", hardware_id=NODE_NAME,
-                               level=DiagnosticStatus.WARN if (large or late or shedding or failing)
-                               else DiagnosticStatus.OK)
-        reasons = [text for flag, text in (
-            (large, "tip deflection above 3 % of L: past linear theory"),
-            (late, "falling behind real time"),
-            (shedding, "publishing slower than the loop (middleware stalled): oldest messages dropped"),
-            (failing, f"publishing failed: {self.outbox.last_error}"))
-            if flag]
-        sim.message = "; ".join(reasons) or "running"
+        reasons = self.health.update(diagnostics.Sample(
+            lag_s=self._lag_s(), paused=self.paused, lost_real_time_s=self.lost_real_time_s,
+            dropped_publications=self.outbox.dropped, failed_publications=self.outbox.errors,
+            large_deflection=large, last_error=str(self.outbox.last_error)))
         rec = self.recorder
         values = {"achieved_realtime_factor": f"{self.achieved_realtime_factor():.4f}",
                   "step_overruns": str(self.overruns), "lost_real_time [s]": f"{self.lost_real_time_s:.3f}",
-                  "simulation_time [s]": f"{now * 1e-9:.3f}",
+                  "simulation_time [s]": f"{now * 1e-9:.3f}", "paused": str(self.paused).lower(),
                   "tip_deflection_over_length": f"{abs(tip) / eng.modal.beam.length:.4f}",
                   "large_deflection": str(large).lower(), "rejected_inputs": str(self.rejected_inputs),
                   "dropped_inputs": str(self.dropped_inputs),
@@ -742,10 +776,9 @@ class SimNode(Node):
         if rec is not None:
             values.update({"recorded_messages": str(rec.messages_written), "dropped_messages": str(rec.messages_dropped),
                            "recording_error": str(rec.error) if rec.error else ""})
-        sim.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        msg = DiagnosticArray(status=statuses + [sim])
-        msg.header.stamp = stamp(now)
-        self._publish(self.pub_diagnostics, self.topics["diagnostics"], msg, now, send)
+        statuses = diagnostics.mode_statuses(prefix, eng.margins, eng.config["stability.tolerance"])
+        statuses.append(diagnostics.simulator_status(prefix, reasons, self.paused, values))
+        self._publish(self.pub_diagnostics, self.topics["diagnostics"], diagnostics.array(now, statuses), now, send)
 
     # -- shutdown -------------------------------------------------------------------------------
     def close(self) -> None:
@@ -755,6 +788,8 @@ class SimNode(Node):
             self._loop.join(timeout=5)
         if getattr(self, "outbox", None) is not None:
             self.outbox.close()
+        if getattr(self, "viz", None) is not None:
+            self.viz.close()
         if self.recorder is not None:
             start = time.monotonic()
             self.recorder.close()

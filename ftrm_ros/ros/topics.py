@@ -17,7 +17,9 @@ class Topic:
     name: str              # as the node creates it
     type: str              # pkg/msg/Type
     qos: str               # "stream" (reliable, volatile, depth 10), "latched" (transient local,
-    #                        depth 1) or "input" (reliable, volatile, depth 5): ros/node.py's profiles
+    #                        depth 1), "input" (reliable, volatile, depth 5) or "setpoint" (best
+    #                        effort, volatile, depth 5: matches reliable and best-effort
+    #                        publishers): ros/node.py's profiles
     direction: str         # "out" (published), "in" (subscribed), "record" (recorded only)
     droppable: bool = False  # under a middleware stall the publisher thread may shed it (real time)
 
@@ -31,7 +33,7 @@ TOPICS: tuple[Topic, ...] = (
     Topic("diagnostics", "/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "stream", "out"),
     Topic("marker", "beam/marker", "visualization_msgs/msg/Marker", "stream", "out"),
     Topic("clock", "/clock", "rosgraph_msgs/msg/Clock", "stream", "out", droppable=True),
-    Topic("setpoint", "stage/setpoint", "trajectory_msgs/msg/JointTrajectoryPoint", "input", "in"),
+    Topic("setpoint", "stage/setpoint", "trajectory_msgs/msg/JointTrajectoryPoint", "setpoint", "in"),
     Topic("trajectory", "stage/trajectory", "trajectory_msgs/msg/JointTrajectory", "input", "in"),
     Topic("parameters", "/parameter_events", "rcl_interfaces/msg/ParameterEvent", "stream", "record"),
     Topic("events", "~/events", "std_msgs/msg/String", "stream", "record"),

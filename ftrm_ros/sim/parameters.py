@@ -108,7 +108,19 @@ SPECS: tuple[ParamSpec, ...] = (
               0.0, 1000.0),
     ParamSpec("sim.duration", 0.0, "Simulated time after which the node closes its recording and exits; 0 = run "
               "until stopped", "s", 0.0, 1e7),
-    ParamSpec("sim.publish_clock", False, "Publish /clock with the simulation time"),
+    ParamSpec("sim.publish_clock", True, "Publish /clock with the simulation time (consumers run with "
+              "use_sim_time:=true); off at start-up: /clock is not advertised"),
+    ParamSpec("sim.clock_rate", 100.0, "Rate of /clock (on the simulation clock; its values are step times, "
+              "the instants of the stamps)", "Hz", 0.1, 10000.0),
+    ParamSpec("sim.realtime_priority", 0, "SCHED_FIFO priority of the physics thread; 0 = off (normal "
+              "scheduling); refused by the OS without CAP_SYS_NICE / rtprio: then a warning", "", 0, 99,
+              applies="start"),
+    ParamSpec("sim.lock_memory", False, "Lock the process's memory (mlockall) so the loop never waits for "
+              "a page fault; refused without CAP_IPC_LOCK / memlock limit: then a warning", applies="start"),
+    ParamSpec("sim.spin_before_deadline", 0.0, "Busy-wait this long before each publish deadline instead of "
+              "sleeping through it (less wake-up latency, more CPU)", "s", 0.0, 0.002, applies="start"),
+    ParamSpec("viz.foxglove_port", 0, "Port of a live Foxglove WebSocket server (foxglove-sdk) on 127.0.0.1; "
+              "0 = off", "", 0, 65535, applies="start"),
     ParamSpec("record.path", "", "MCAP file or folder to record to; empty = off", applies="start"),
     ParamSpec("replay.input", "", "MCAP file of an earlier run to re-simulate (parameters and inputs from it)",
               applies="start"),
@@ -124,7 +136,7 @@ def defaults() -> dict[str, Any]:
 def validate(values: dict[str, Any]) -> dict[str, Any]:
     """Check every value and the cross-parameter rules; return a new, complete config or raise.
 
-    Unknown names raise. Cross rules: the publish period must be no shorter than one step, dt
+    Unknown names raise. Cross rules: the publish and clock periods must be no shorter than one step, dt
     must resolve the disturbance (8 steps a period), and the stage servo must be stable on the dt
     grid (ω_s dt ≤ 0.5).
     """
@@ -135,9 +147,9 @@ def validate(values: dict[str, Any]) -> dict[str, Any]:
             raise ParameterError(name, value, "is not a parameter of ftrm_sim")
         config[name] = spec.check(value)
     dt = config["sim.dt"]
-    if config["sim.publish_rate"] * dt > 1.0 + 1e-9:
-        raise ParameterError("sim.publish_rate", config["sim.publish_rate"],
-                             f"must be <= 1/sim.dt = {1.0 / dt:g} Hz")
+    for rate in ("sim.publish_rate", "sim.clock_rate"):
+        if config[rate] * dt > 1.0 + 1e-9:
+            raise ParameterError(rate, config[rate], f"must be <= 1/sim.dt = {1.0 / dt:g} Hz")
     servo = config["stage.servo_bandwidth"]
     if servo * dt > 0.5:
         raise ParameterError("stage.servo_bandwidth", servo,

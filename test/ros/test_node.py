@@ -347,7 +347,7 @@ def test_clock_diagnostics_marker_modes_and_joint_states(ros):
     modes = Collector(probe, Float64MultiArray, "/modes", deep)
     joints = Collector(probe, JointState, "/joint_states", deep)
     tip = Collector(probe, Vector3Stamped, "/tip/deflection", deep)
-    sim = start_sim(ros, **{"sim.realtime_factor": 1.0, "sim.publish_rate": 50.0, "sim.publish_clock": True,
+    sim = start_sim(ros, **{"sim.realtime_factor": 1.0, "sim.publish_rate": 50.0, "sim.publish_clock": True, "sim.clock_rate": 50.0,
                             "stage.mass": 2.0})
     wait_matched(ros, probe, sim.pub_clock, sim.pub_diagnostics, sim.pub_marker, sim.pub_modes, sim.pub_joints,
                  sim.pub_deflection)
@@ -371,7 +371,7 @@ def test_clock_diagnostics_marker_modes_and_joint_states(ros):
     assert stamps[0] % 1_000_000_000 == 0 and np.all(np.diff(stamps) == 1_000_000_000), stamps
     last = diags.messages[-1]
     status = last.status
-    assert [st.name for st in status] == [f"ftrm_sim: mode {n}" for n in range(1, 6)] + ["ftrm_sim: simulator"]
+    assert [st.name for st in status] == [f"/ftrm_sim: mode {n}" for n in range(1, 6)] + ["/ftrm_sim: simulator"]
     level = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN, "ERROR": DiagnosticStatus.ERROR}
     expected = expected_mode_diagnostics(batch.model)
     assert expected[0][0] == "ERROR"  # mode 1 is inside its band at 15 rad/s

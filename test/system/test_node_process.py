@@ -30,16 +30,16 @@ def simulated_steps(stdout: str) -> int:
 
 
 def expected_counts(steps: int) -> dict:
-    """Messages per topic after ``steps`` steps of 1 ms (no reset, no inputs, no /clock).
+    """Messages per topic after ``steps`` steps of 1 ms (no reset, no inputs).
 
-    Streams every step (1 kHz); margins once at start-up and every 100 ms; diagnostics every
+    Streams every step (1 kHz); /clock every 10 ms of simulation time (its default 100 Hz); margins once at start-up and every 100 ms; diagnostics every
     1 s; the marker on the first step at or after each multiple of 1/30 s (33 333 333 ns):
     one per multiple within the run. One parameter event (the initial set), nothing else.
     """
     end_ns = steps * DT_NS
     counts = {topic: steps for topic in STREAMS}
     counts.update({"/stability/margins": 1 + end_ns // 100_000_000, "/diagnostics": end_ns // 1_000_000_000,
-                   "/beam/marker": end_ns // 33_333_333, "/parameter_events": 1, "/clock": 0,
+                   "/beam/marker": end_ns // 33_333_333, "/parameter_events": 1, "/clock": end_ns // 10_000_000,
                    "/stage/setpoint": 0, "/stage/trajectory": 0, "/ftrm_sim/events": 0})
     return counts
 
@@ -150,6 +150,15 @@ def test_bad_parameter_fails_fast_with_a_clear_message(tmp_path):
                           env=run_env(), capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert "beam.length" in proc.stderr and "Traceback" not in proc.stderr
-    proc = subprocess.run([str(sim_executable()), "--ros-args", "-p", f"record.path:={tmp_path}/missing/x.mcap"],
+    (tmp_path / "plain").write_text("a file, not a folder")
+    proc = subprocess.run([str(sim_executable()), "--ros-args", "-p", f"record.path:={tmp_path}/plain/sub/x.mcap"],
                           env=run_env(), capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2 and "missing" in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.returncode == 2 and "cannot create the recording folder" in proc.stderr and "plain" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    # A misspelled parameter of the node's own is refused before anything starts, with a suggestion.
+    proc = subprocess.run([str(sim_executable()), "--ros-args", "-p", "sim.dtt:=0.002",
+                           "-p", f"record.path:={tmp_path}/never/"],
+                          env=run_env(), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "sim.dtt = 0.002 is not allowed: is not a parameter of ftrm_sim (did you mean sim.dt?)" in proc.stderr
+    assert not (tmp_path / "never").exists(), "a refused start created the recording folder"

@@ -15,7 +15,7 @@ def test_ament_index_finds_package():
 def test_default_params_file_is_ros2_params_format():
     share = Path(get_package_share_directory("ftrm_ros"))
     data = yaml.safe_load((share / "config" / "ftrm.yaml").read_text())
-    params = data["ftrm_sim"]["ros__parameters"]
+    params = data["/**"]["ros__parameters"]
     assert params["beam"]["length"] == 0.575
     assert params["disturbance"]["frequency"] == 15.0
 
@@ -42,7 +42,7 @@ def _flatten(tree, prefix=""):
 def test_params_file_holds_exactly_the_declared_defaults():
     from ftrm_ros.sim.parameters import defaults
     share = Path(get_package_share_directory("ftrm_ros"))
-    params = yaml.safe_load((share / "config" / "ftrm.yaml").read_text())["ftrm_sim"]["ros__parameters"]
+    params = yaml.safe_load((share / "config" / "ftrm.yaml").read_text())["/**"]["ros__parameters"]
     assert _flatten(params) == defaults()
 
 

@@ -853,11 +853,20 @@ def test_existing_file_is_never_overwritten(tmp_path):
     assert existing.read_bytes() == b"precious"
 
 
-def test_missing_folder_is_a_clear_error(tmp_path):
-    with pytest.raises(FileNotFoundError, match="missing"):
-        resolve_output_path(tmp_path / "missing" / "run.mcap")
-    with pytest.raises(FileNotFoundError, match="missing"):
-        McapRecorder(f"{tmp_path}/missing/")
+def test_missing_folders_are_created_as_ros2_bag_record_does(tmp_path):
+    target = resolve_output_path(tmp_path / "a" / "b" / "run.mcap")
+    assert target == tmp_path / "a" / "b" / "run.mcap" and (tmp_path / "a" / "b").is_dir()
+    rec = McapRecorder(f"{tmp_path}/c/d/")
+    rec.close()
+    assert rec.path.parent == tmp_path / "c" / "d" and rec.path.name.startswith("ftrm_") and rec.path.is_file()
+
+
+def test_a_folder_that_cannot_be_created_is_a_clear_error(tmp_path):
+    (tmp_path / "plain_file").write_text("not a folder")
+    with pytest.raises(NotADirectoryError, match="cannot create the recording folder.*plain_file"):
+        resolve_output_path(tmp_path / "plain_file" / "sub" / "run.mcap")
+    with pytest.raises(NotADirectoryError, match="plain_file"):
+        McapRecorder(f"{tmp_path}/plain_file/sub/")
 
 
 UNWRITABLE_CHILD = """

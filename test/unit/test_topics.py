@@ -24,7 +24,7 @@ def test_role_of_a_recorded_channel(topic, type_name, role):
 def test_the_table_is_consistent():
     assert len(BY_ROLE) == len(TOPICS)
     assert {t.role for t in inputs()} == {"setpoint", "trajectory"}
-    assert all(t.qos in ("stream", "latched", "input") and t.direction in ("out", "in", "record") for t in TOPICS)
+    assert all(t.qos in ("stream", "latched", "input", "setpoint") and t.direction in ("out", "in", "record") for t in TOPICS)
     assert {t.role for t in TOPICS if t.droppable} == {"deflection", "position", "joints", "modes", "clock"}
     # every name resolves to one role only (no two entries could claim the same channel)
     for t in TOPICS:

@@ -1,0 +1,77 @@
+"""Message builders of the `sim` node that are not high-rate rows (those are :mod:`ftrm_ros.bag.cdr`):
+stamps, parameter descriptors, labelled arrays and the beam marker."""
+from __future__ import annotations
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from visualization_msgs.msg import Marker
+
+MARKER_POINTS = 21
+
+
+def stamp(ns: int) -> Time:
+    """``builtin_interfaces/Time`` of a simulation time [ns] >= 0."""
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def descriptor(spec) -> ParameterDescriptor:
+    """The ROS descriptor of a :class:`ftrm_ros.sim.parameters.ParamSpec`: description with unit and
+    when it applies, range, choices, read-only for start-up parameters.
+
+    ``dynamic_typing``: ``ros2 param set … 30`` (an integer) must be accepted for a double; the
+    node's pre-set callback turns it into a double (so ``describe`` keeps saying double), and a
+    wrong type is refused by the node's own check, whose reason names the parameter and the
+    allowed values."""
+    unit = f" [{spec.unit}]" if spec.unit else ""
+    when = {"live": "applies live, at the next step", "reset": "applies at the next reset",
+            "start": "read at start-up"}[spec.applies]
+    extra = "one of: " + ", ".join(spec.choices) if spec.choices else ""
+    desc = ParameterDescriptor(description=f"{spec.description}{unit}; {when}", additional_constraints=extra,
+                               read_only=spec.applies == "start", dynamic_typing=True)
+    if spec.kind is float and spec.low is not None:
+        desc.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high))]
+    elif spec.kind is int and spec.low is not None:
+        desc.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)]
+    return desc
+
+
+def multiarray(values: np.ndarray, label: str) -> Float64MultiArray:
+    """A one-dimensional ``Float64MultiArray`` whose dimension is labelled ``label``."""
+    msg = Float64MultiArray()
+    n = int(values.size)
+    msg.layout.dim = [MultiArrayDimension(label=label, size=n, stride=n)]
+    msg.data = values.astype(float).tolist()
+    return msg
+
+
+class BeamMarker:
+    """The arm as a ``LINE_STRIP`` of ``MARKER_POINTS`` points in frame ``world``: x along the
+    beam, y = stage position + w(x) = s + Σ φ_n(x)/φ_n(L)·η_n (the modes' shape ratios).
+
+    Built once per model (``version`` changes when the model does); each call refills the stamp
+    and the points' y."""
+
+    def __init__(self):
+        self._version = None
+
+    def message(self, modal, version, now_ns: int, eta: np.ndarray, stage_position: float) -> Marker:
+        if self._version != version:
+            x = np.linspace(0.0, modal.beam.length, MARKER_POINTS)
+            self._shape = modal.shape_ratio(x)  # (n, points)
+            marker = Marker()
+            marker.header.frame_id = "world"
+            marker.ns, marker.id = "ftrm_beam", 0
+            marker.type, marker.action = Marker.LINE_STRIP, Marker.ADD
+            marker.pose.orientation.w = 1.0
+            marker.scale.x = 0.005
+            marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.2, 0.6, 1.0, 1.0
+            marker.points = [Point(x=float(xi), y=0.0, z=0.0) for xi in x]
+            self._marker, self._version = marker, version
+        marker = self._marker
+        marker.header.stamp = stamp(now_ns)
+        for point, wi in zip(marker.points, (stage_position + self._shape.T @ eta).tolist()):
+            point.y = wi
+        return marker

@@ -1,0 +1,67 @@
+"""What real-time ROS code does to its control thread (as ros2_control's ``realtime_tools``):
+SCHED_FIFO priority, locked memory, and a wait that spins for the last stretch before a deadline.
+
+Each is opt-in (``sim.realtime_priority``, ``sim.lock_memory``, ``sim.spin_before_deadline``)
+and each refusal by the OS comes back as a warning text instead of an exception: a simulator on
+a desktop without rtprio limits must still run. BENCHMARKS.md has the A/B measurements.
+"""
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+import threading
+import time
+
+MCL_CURRENT, MCL_FUTURE = 1, 2
+
+
+def set_fifo_priority(priority: int) -> str | None:
+    """Give the calling thread SCHED_FIFO at ``priority`` (1..99); 0 leaves it alone.
+
+    Returns None on success, else why not (no CAP_SYS_NICE / ``ulimit -r`` too low, or no
+    SCHED_FIFO on this OS). On Linux, pid 0 of ``sched_setscheduler`` is the calling thread."""
+    if priority <= 0:
+        return None
+    if not hasattr(os, "sched_setscheduler"):
+        return "SCHED_FIFO is not available on this OS"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except OSError as err:
+        return (f"SCHED_FIFO priority {priority} refused ({err.strerror}): run with CAP_SYS_NICE or an "
+                f"rtprio limit >= {priority} (/etc/security/limits.conf), e.g. as ros2_control documents")
+    return None
+
+
+def fifo_priority() -> int:
+    """The calling thread's SCHED_FIFO priority, 0 if it is not SCHED_FIFO."""
+    if not hasattr(os, "sched_getscheduler") or os.sched_getscheduler(0) != os.SCHED_FIFO:
+        return 0
+    return os.sched_getparam(0).sched_priority
+
+
+def lock_memory() -> str | None:
+    """``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault ever stalls the loop. None on
+    success, else why not (usually the memlock limit, ``ulimit -l``)."""
+    libc_name = ctypes.util.find_library("c")
+    if libc_name is None:
+        return "mlockall is not available (no C library found)"
+    libc = ctypes.CDLL(libc_name, use_errno=True)
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+        err = ctypes.get_errno()
+        return (f"mlockall refused ({os.strerror(err)}): raise the memlock limit (ulimit -l unlimited) "
+                "or grant CAP_IPC_LOCK")
+    return None
+
+
+def wait_until(deadline: float, stop: threading.Event, spin_s: float = 0.0) -> bool:
+    """Sleep until the monotonic time ``deadline``, the last ``spin_s`` seconds busy-waiting
+    (a sleep's wake-up is late by the scheduler's latency; a spin is not, at the price of CPU).
+    Returns early, True, when ``stop`` is set."""
+    rest = deadline - time.monotonic() - spin_s
+    if rest > 0 and stop.wait(rest):
+        return True
+    while time.monotonic() < deadline:
+        if stop.is_set():
+            return True
+    return stop.is_set()
