@@ -10,6 +10,7 @@ EXECUTABLES = {
     "report": "ftrm_ros.tools.report:main",
     "figures": "ftrm_ros.paper.figures:main",
     "sweep": "ftrm_ros.tools.sweep:main",
+    "info": "ftrm_ros.tools.info:main",
 }
 
 setup(
@@ -19,7 +20,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
-        ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
+        ("share/" + PACKAGE + "/config", glob("config/*.yaml") + glob("config/*.json")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
