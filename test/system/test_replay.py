@@ -9,12 +9,14 @@ schedule follows the log times is bench/bench_tools.py --check.
 import importlib
 import json
 import os
+import pty
+import re
 import signal
 import subprocess
 import threading
 
 import pytest
-from conftest import next_domain_id
+from conftest import call_service, next_domain_id
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
@@ -380,3 +382,179 @@ def test_sigterm_interrupts_the_start_delay_cleanly(synthetic):
     assert proc.returncode == 0, err
     assert "published 0 messages (0 /clock)" in out and "(interrupted)" in out, out
     assert "Traceback" not in err, err
+
+
+# --------------------------------------------------------------------------------------------
+# rosbag2's flags and the player's controls (services, parameters)
+# --------------------------------------------------------------------------------------------
+
+def tip_ms(probe, topic="/tip/deflection"):
+    """The header stamps [ms] of the tip messages the probe received, in arrival order."""
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.serialization import deserialize_message
+    return [(lambda s: s.sec * 1000 + s.nanosec // 1_000_000)(deserialize_message(d, Vector3Stamped).header.stamp)
+            for d in probe.data(topic)]
+
+
+def test_rosbag2_window_exclusion_remap_and_short_flags(ros, synthetic):
+    """--start-offset from the first message (log time 1 ns), --playback-duration from there, -x
+    (a whole-name regex), -m old:=new, -r, -d: the tips at 150..420 ms under the new name, the
+    latched margins (one at 500 ms is inside the window) not at all."""
+    probe = RawProbe(ros, {"/replayed/tip": "geometry_msgs/msg/Vector3Stamped",
+                           "/stability/margins": "std_msgs/msg/Float64MultiArray", "/clock": "rosgraph_msgs/msg/Clock"})
+    proc = probe.replay(synthetic, "--start-offset", 0.12, "--playback-duration", 0.4, "-x", "/stab.*",
+                        "-m", "/tip/deflection:=/replayed/tip", "-r", 4, "-d", 0.2, "--clock", 10,
+                        published=["/replayed/tip", "/clock"])
+    assert proc.returncode == 0, proc.stderr
+    # Window [1 ns + 0.12 s, that + 0.4 s] = [120 ms + 1 ns, 520 ms + 1 ns].
+    tips = [ms for ms in SYNTH_TIP_MS if 120 < ms <= 520]
+    clock = expected_clock([ms * 1_000_000 for ms in tips], 10)
+    assert f"published {len(tips)} messages ({len(clock)} /clock) at rate 4" in proc.stdout
+    assert "/tip/deflection as /replayed/tip" in proc.stderr
+    ros.wait_for(lambda: len(probe.got["/replayed/tip"]) == len(tips) and len(probe.got["/clock"]) == len(clock),
+                 event=probe.event, timeout=30, what="the window under the remapped name")
+    assert tip_ms(probe, "/replayed/tip") == tips and clock_values(probe) == clock
+    assert probe.got["/stability/margins"] == []
+    # Piped stdout: the summary lines only, no progress line.
+    assert "[RUNNING]" not in proc.stdout and "\r" not in proc.stdout
+
+
+def test_exclusion_selects_by_whole_names(synthetic):
+    from ftrm_ros.bag.reader import McapRecording
+    from ftrm_ros.tools.replay import Replayer
+    default = {"/tip/deflection", "/stability/margins"}  # the file's topics but the input and parameter events
+    cases = [({"exclude_topics": ["stability/margins"]}, {"/tip/deflection"}),
+             ({"exclude_regex": re.compile("/tip.*")}, {"/stability/margins"}),
+             ({"exclude_regex": re.compile("/tip")}, default),  # a part of the name does not match
+             ({"topics": ["/tip/deflection", "/stage/setpoint"], "exclude_topics": ["/stage/setpoint"]},
+              {"/tip/deflection"})]
+    for kwargs, expected in cases:
+        replayer = Replayer(McapRecording(synthetic), **kwargs)
+        replayer.plan()
+        assert set(replayer.topics) == expected, kwargs
+
+
+def test_bad_rosbag2_flags_exit_2_with_one_line(synthetic, capsys):
+    from ftrm_ros.tools.replay import main
+    cases = {("-x", "("): "is not a regular expression", ("-m", "/tip/deflection"): "is not a remapping rule",
+             ("-m", "/tip/deflection:=bad name"): "is not a topic name",
+             ("--start", "0.1", "--start-offset", "0.1"): "not allowed with argument",
+             ("--end", "1", "--playback-until-nsec", "5"): "not allowed with argument",
+             ("--start", "0.5", "--playback-until-nsec", "100000000"): "--start 0.5 is after --end 0.1",
+             ("--start-offset", "5"): "no messages to replay in the window [5.000 s, -]",
+             ("-r", "0"): "must be a finite number > 0"}
+    for args, text in cases.items():
+        assert main([str(synthetic), *args]) == 2, args
+        err = capsys.readouterr().err
+        assert text in err and len(err.strip().splitlines()) == 1 and err.startswith("replay: error:"), (args, err)
+
+
+class PlayerClient:
+    """Clients of the replay node's services and parameters."""
+
+    def __init__(self, node, name="/ftrm_replay"):
+        from rcl_interfaces.srv import GetParameters, SetParameters
+        from std_srvs.srv import Empty, Trigger
+        self.empty = {s: node.create_client(Empty, f"{name}/{s}") for s in ("pause", "resume", "toggle_paused")}
+        self.trigger = {s: node.create_client(Trigger, f"{name}/{s}") for s in ("is_paused", "play_next")}
+        self.set = node.create_client(SetParameters, f"{name}/set_parameters")
+        self.get = node.create_client(GetParameters, f"{name}/get_parameters")
+
+    def call(self, service):
+        from std_srvs.srv import Empty, Trigger
+        if service in self.empty:
+            return call_service(self.empty[service], Empty.Request(), timeout=30)
+        return call_service(self.trigger[service], Trigger.Request(), timeout=30)
+
+    def set_param(self, name, value):
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+        return call_service(self.set, request, timeout=30).results[0]
+
+    def get_param(self, name):
+        from rcl_interfaces.srv import GetParameters
+        return call_service(self.get, GetParameters.Request(names=[name]), timeout=30).values[0].double_value
+
+
+def test_paused_play_next_seek_rate_and_resume_through_the_services(ros, synthetic):
+    """Started paused: nothing until play_next, which sends exactly the next message; seek moves
+    the next one; the rate parameter takes numbers > 0 only; toggle/pause/resume switch the state."""
+    probe = RawProbe(ros, {"/tip/deflection": "geometry_msgs/msg/Vector3Stamped"})
+    probe.subscribe()
+    player = PlayerClient(probe.node)
+    proc = subprocess.Popen([str(executable("replay")), str(synthetic), "--topics", "/tip/deflection", "-p", "-l",
+                             "-d", "0", "--wait-for-subscribers"], env=env_for(ros.domain_id),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert player.call("is_paused").success is True
+
+        def next_is(ms):
+            reply = player.call("play_next")
+            assert reply.success, reply.message
+            assert f"/tip/deflection at log time {max(ms * 1_000_000, 1) * 1e-9:.9f} s" == reply.message
+            ros.wait_for(lambda: len(probe.got["/tip/deflection"]) == count + 1, event=probe.event, timeout=30,
+                         what=f"the tip message at {ms} ms")
+            assert tip_ms(probe)[-1] == ms
+
+        count = 0
+        next_is(0)
+        count = 1
+        next_is(100)
+        assert player.call("is_paused").success is True and len(probe.got["/tip/deflection"]) == 2
+        assert player.set_param("seek", 0.4).successful
+        count = 2
+        next_is(400)
+        assert player.set_param("seek", 0.12).successful  # between two messages: the next one after
+        count = 3
+        next_is(150)
+        rejected = player.set_param("rate", -1.0)
+        assert not rejected.successful and "rate must be a finite number > 0" in rejected.reason
+        assert player.set_param("rate", 2).successful and player.get_param("rate") == 2.0  # an integer is taken
+        player.call("toggle_paused")
+        assert player.call("is_paused").success is False
+        assert not player.call("play_next").success  # only while paused
+        ros.wait_for(lambda: len(probe.got["/tip/deflection"]) > 4 + len(SYNTH_TIP_MS), event=probe.event,
+                     timeout=30, what="the rest of the pass and the next one (--loop)")
+        player.call("pause")
+        assert player.call("is_paused").success is True and player.call("play_next").success
+        player.call("resume")
+        assert player.call("is_paused").success is False
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, stderr
+    sent = int(re.search(r"published (\d+) messages", stdout).group(1))
+    ros.wait_for(lambda: len(probe.got["/tip/deflection"]) == sent, event=probe.event, timeout=30, what="all sent")
+    # After the seek to 0.12 s: the rest of that pass from 150 ms, then whole passes, in order.
+    got = tip_ms(probe)
+    rest = [ms for ms in SYNTH_TIP_MS if ms > 150]
+    assert got[:4 + len(rest)] == [0, 100, 400, 150] + rest
+    assert got[4 + len(rest):] == (SYNTH_TIP_MS * 100)[:sent - 4 - len(rest)]
+    assert "at rate 1 (then 2)" in stdout and "2 seek(s)" in stdout and "(interrupted)" in stdout
+
+
+def test_progress_line_only_on_a_terminal(synthetic):
+    """stdout a terminal: the rosbag2-style progress line, rewritten in place (\r); the piped case
+    is checked in the tests above (no such line)."""
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([str(executable("replay")), str(synthetic), "--fast", "-d", "0"],
+                            env=env_for(next_domain_id()), stdout=slave, stderr=subprocess.PIPE)
+    os.close(slave)
+    try:
+        out = LineReader(open(master, encoding="utf-8", errors="replace", closefd=True), "replay tty")
+        proc.wait(timeout=60)
+        lines = out.wait_closed()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0
+    text = "\n".join(lines)
+    # The bag's duration: first message at 1 ns, last at 1 s.
+    # (The text-mode pipe turns the line's \r into a line break.)
+    assert re.search(r"^ \[RUNNING\]  Bag Time \d+\.\d{9}  Duration \d+\.\d{3}/1\.000", text, flags=re.M), text
+    assert "published 10 messages" in text
