@@ -165,14 +165,15 @@ def sigterm_exit_seconds(path: Path) -> float:
 
 
 def figures_times(folder: Path) -> tuple[float, float]:
-    """(run time reported in summary.json, wall time of the whole process) of `figures` [s]."""
-    script = "import sys; from ftrm_ros.paper.figures import main; sys.exit(main(['--out', sys.argv[1], '--quiet']))"
+    """(run time `figures --timing` reports, wall time of the whole process) of `figures` [s]."""
+    script = ("import sys; from ftrm_ros.paper.figures import main; "
+              "sys.exit(main(['--out', sys.argv[1], '--quiet', '--timing', sys.argv[1] + '/timing.json']))")
     started = time.perf_counter()
     done = subprocess.run([sys.executable, "-c", script, str(folder)], capture_output=True, text=True, timeout=600)
     wall = time.perf_counter() - started
     if done.returncode != 0:
         raise RuntimeError(f"figures failed: {done.stderr}")
-    return json.loads((folder / "summary.json").read_text())["run_time_seconds"], wall
+    return json.loads((folder / "timing.json").read_text())["run_time_seconds"], wall
 
 
 def main(argv: list[str] | None = None) -> int:

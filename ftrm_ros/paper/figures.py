@@ -27,6 +27,17 @@ Two amplitude definitions are used, and every CSV says which:
   (docs/model.md "Correct equations"), infinite at ε = ω_n for the undamped model.
 
 The allowable amplitude of the corrected resonance bands (Fig. 5) is W* = 10 mm (1.7 % of L).
+
+Reproducible outputs
+--------------------
+Every file in ``--out`` is a function of the code and the numerical stack only, so the committed
+``figures/`` regenerate bit-identically (``make figures``; ``test_figures.py`` compares one CSV
+byte for byte): each run is computed in one process from its parameters alone (the sweep puts rows
+back by index, so scheduling, worker count and machine load do not enter), BLAS runs one thread,
+CSV floats are written with ``repr`` (exact, shortest round-trip) or a fixed ``.9g`` for the time
+histories, ``summary.json`` is sorted and holds no wall-clock times (``--timing FILE`` writes them
+elsewhere), and the PNGs carry no metadata (no date, no version; see ``_save``). Another numpy,
+scipy, OpenBLAS or CPU kernel may change last digits (and antialiased pixels): regenerate then.
 """
 from __future__ import annotations
 
@@ -155,13 +166,17 @@ def _plt():
 
 
 def _save(fig, path: Path) -> None:
-    """PNG at DPI, reduced to a 128-colour palette (line art: 3–4× smaller, no visible loss)."""
+    """PNG at DPI, reduced to a 128-colour palette (line art: 3–4× smaller, no visible loss).
+
+    Deterministic: matplotlib's PNG carries no date, and its only text chunk (Software) is left
+    out; the file Pillow writes has IHDR, PLTE, IDAT and IEND only, no metadata at all.
+    """
     import io
 
     from PIL import Image
 
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=DPI)
+    fig.savefig(buffer, format="png", dpi=DPI, metadata={"Software": None})  # PNG: no date either
     _plt().close(fig)
     buffer.seek(0)
     with Image.open(buffer) as image:
@@ -234,8 +249,8 @@ def figure4(ctx: Context) -> dict[str, Any]:
     """Fig. 4: A_w and A_s over ε (0 … 130 rad/s, fine around ω_1, ω_2) and over γ."""
     plt = _plt()
     grid = epsilon_grid(ctx.models[ctx.forcings[0]])
-    by_eps = sweep({"forcing": list(ctx.forcings), "epsilon": grid}, TIME_WINDOW, TIME_STEP,
-                   fixed={"gamma": PAPER_GAMMA, "acceleration": PAPER_ACCELERATION},
+    by_eps = sweep({"model.forcing": list(ctx.forcings), "disturbance.frequency": grid}, TIME_WINDOW, TIME_STEP,
+                   fixed={"disturbance.amplitude": PAPER_GAMMA, "motion.acceleration": PAPER_ACCELERATION},
                    backend=ctx.backend, progress=ctx.bar)
     eps_rows = []
     summary: dict[str, Any] = {"fig4_peak_epsilon": {}, "fig4_stationary_minimum": {}, "fig4_peak_near_omega2": {}}
@@ -243,8 +258,8 @@ def figure4(ctx: Context) -> dict[str, Any]:
     ax = axes[0]
     for forcing in ctx.forcings:
         model = ctx.models[forcing]
-        part = by_eps.where(forcing=forcing)
-        eps = part.column("epsilon")
+        part = by_eps.where({"model.forcing": forcing})
+        eps = part.column("disturbance.frequency")
         peak = part.column("peak")
         stationary = stationary_tip_amplitude(model, PAPER_GAMMA, eps)
         for e, p, s in zip(eps, peak, stationary):
@@ -268,22 +283,22 @@ def figure4(ctx: Context) -> dict[str, Any]:
                  ("stationary A_s = γε²|Σ p_n/(ω_n² − ε²)|", {"color": "tab:orange"})], ctx.forcings,
             loc="lower right", fontsize=7)
 
-    by_gamma = sweep({"forcing": list(ctx.forcings), "epsilon": list(FIG4_GAMMA_EPSILONS),
-                      "gamma": list(FIG4_GAMMAS)}, TIME_WINDOW, TIME_STEP,
-                     fixed={"acceleration": 0.0, "tip_deflection0": 0.0, "tip_velocity0": 0.0},
+    grid = {"model.forcing": list(ctx.forcings), "disturbance.frequency": list(FIG4_GAMMA_EPSILONS),
+            "disturbance.amplitude": list(FIG4_GAMMAS)}
+    by_gamma = sweep(grid, TIME_WINDOW, TIME_STEP,
+                     fixed={"motion.acceleration": 0.0, "initial.tip_deflection": 0.0, "initial.tip_velocity": 0.0},
                      backend=ctx.backend, progress=ctx.bar)
-    total_by_gamma = sweep({"forcing": list(ctx.forcings), "epsilon": list(FIG4_GAMMA_EPSILONS),
-                            "gamma": list(FIG4_GAMMAS)}, TIME_WINDOW, TIME_STEP,
-                           fixed={"acceleration": PAPER_ACCELERATION}, backend=ctx.backend, progress=ctx.bar)
+    total_by_gamma = sweep(grid, TIME_WINDOW, TIME_STEP, fixed={"motion.acceleration": PAPER_ACCELERATION},
+                           backend=ctx.backend, progress=ctx.bar)
     gamma_rows = []
     ax = axes[1]
     colors = dict(zip(FIG4_GAMMA_EPSILONS, ("tab:green", "tab:purple", "tab:red")))
     for forcing in ctx.forcings:
         model = ctx.models[forcing]
         for eps in FIG4_GAMMA_EPSILONS:
-            dist = by_gamma.where(forcing=forcing, epsilon=eps)
-            total = total_by_gamma.where(forcing=forcing, epsilon=eps)
-            gam = dist.column("gamma")
+            case = {"model.forcing": forcing, "disturbance.frequency": eps}
+            dist, total = by_gamma.where(case), total_by_gamma.where(case)
+            gam = dist.column("disturbance.amplitude")
             for g, d, tp in zip(gam, dist.column("peak"), total.column("peak")):
                 gamma_rows.append({"forcing": forcing, "epsilon": eps, "gamma": g,
                                    "disturbance_window_peak": d, "total_window_peak": tp,
@@ -587,6 +602,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                         help="which modal forcing to show (default: both, overlaid)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no messages")
     parser.add_argument("--serial", action="store_true", help="do not use worker processes")
+    parser.add_argument("--timing", default=None, metavar="FILE",
+                        help="write the run times (total and per figure, wall clock) as JSON to FILE; "
+                        "they are kept out of --out, whose files regenerate bit-identically")
     return parser.parse_args(argv)
 
 
@@ -625,21 +643,23 @@ def main(argv: Sequence[str] | None = None) -> int:
             begin = time.perf_counter()
             summary.update(make(ctx))
             seconds[name] = time.perf_counter() - begin
-        summary["seconds_per_figure"] = seconds
     warnings = []
     for key, peak in summary.get("fig6_window_peak", {}).items():
         if peak > LARGE_DEFLECTION_FRACTION * beam.length:
             warnings.append(f"{key}: peak |w(L)| = {peak * 1e3:.1f} mm = {100 * peak / beam.length:.1f} % of L "
                             f"(> {100 * LARGE_DEFLECTION_FRACTION:g} %): linear beam theory at its edge")
     summary["large_deflection_warnings"] = warnings
-    summary["run_time_seconds"] = time.perf_counter() - start
+    run_time = time.perf_counter() - start
     with open(out / "summary.json", "w", encoding="utf-8") as handle:
         json.dump(summary, handle, indent=1, sort_keys=True)
+    if args.timing:
+        with open(args.timing, "w", encoding="utf-8") as handle:
+            json.dump({"run_time_seconds": run_time, "seconds_per_figure": seconds}, handle, indent=1)
     if not args.quiet:
         for w in warnings:
             print(f"warning: {w}", file=sys.stderr)
         files = sorted(p.name for p in out.iterdir() if p.suffix in (".png", ".csv", ".json"))
-        print(f"figures: wrote {len(files)} files to {out}/ in {summary['run_time_seconds']:.1f} s", file=sys.stderr)
+        print(f"figures: wrote {len(files)} files to {out}/ in {run_time:.1f} s", file=sys.stderr)
     return 0
 
 

@@ -4,17 +4,24 @@ One row per grid point (the Cartesian product of the value lists, last name vary
 each row carrying *all* parameters of its run plus what was measured on it::
 
     from ftrm_ros.tools.sweep import sweep
-    table = sweep({"epsilon": [5.0, 10.0, 15.0], "gamma": [0.001, 0.003],
-                   "acceleration": [0.1, 1.0], "damping_ratio": [0.0, 0.01]},
+    table = sweep({"disturbance.frequency": [5.0, 10.0, 15.0], "disturbance.amplitude": [0.001, 0.003],
+                   "motion.acceleration": [0.1, 1.0], "beam.damping_ratio": [0.0, 0.01]},
                   duration=10.0, dt=1e-3)
     table.to_csv("sweep.csv")
     frame = table.to_pandas()          # needs pandas (an optional extra)
 
-Parameters (``SWEEP_PARAMETERS``; anything not in the grid takes the value of ``fixed`` or the
-paper's default): the disturbance γ sin(εt + φ) (Eq. 1), the stage drive s0 = v t + ½ a t²
-(Eq. 18; a = 0 is the paper's constant-velocity drive), the beam (Section 3's steel strip,
-optionally with a tip mass, docs/model.md), the model (modes, forcing convention, damping) and the
-initial tip values (Section 3), spread in the first-mode shape (docs/model.md).
+Parameters (``SWEEP_PARAMETERS``; anything not in the grid takes the value of ``fixed`` or its
+default) carry the ``sim`` node's names and defaults (``ftrm_ros.sim.parameters.SPECS``:
+``disturbance.frequency`` ε = 15 rad/s, ``disturbance.amplitude`` γ = 1 mm, ``beam.length`` …),
+so a row can be replayed on the node with the same ``-p name:=value``; the few the node lacks
+(Rayleigh damping, tip rotary inertia, the stage's start velocity, the initial shape) are named
+in the same style. The sweep's former names (``epsilon``, ``gamma``, ``acceleration``,
+``tip_deflection0`` …, ``ALIASES``) are accepted wherever a name is (grid, fixed,
+``SweepTable.where``/``column``, the CLI); the table's columns use the canonical names. They
+cover the disturbance γ sin(εt + φ) (Eq. 1), the stage drive s0 = v t + ½ a t² (Eq. 18; a = 0 is
+the paper's constant-velocity drive), the beam (Section 3's steel strip, optionally with a tip
+mass, docs/model.md), the model (modes, forcing convention, damping) and the initial tip values
+(Section 3), spread in the first-mode shape (docs/model.md). docs/sweep.md has the table.
 
 Measured columns (``METRIC_COLUMNS``), all on w(L, t), the tip deflection relative to the slider
 (Eq. 2), sampled every ``dt`` on 0 ≤ t ≤ duration:
@@ -29,7 +36,8 @@ Measured columns (``METRIC_COLUMNS``), all on w(L, t), the tip deflection relati
 - ``static_deflection``: Σ −p_n a/ω_n² of the model [m];
 - ``omega_1`` [rad/s]; ``stationary_amplitude_1`` W_1 [m]; ``band_half_width_1`` σ*_1 and
   ``margin_1`` [rad/s] of the amplitude criterion for the allowable amplitude W*
-  (``allowable_amplitude``, docs/model.md item 4); ``margin_paper_eq30_1``: the paper's Eq. 30 margin;
+  (``allowable_amplitude``, default the node's ``stability.tolerance`` = 5 mm, docs/model.md
+  item 4); ``margin_paper_eq30_1``: the paper's Eq. 30 margin;
   ``min_margin`` and ``min_margin_mode`` (1-based): the worst mode of the amplitude criterion;
 - ``error``: empty, or why the row could not run (e.g. ``forcing="paper"`` with a tip mass, or a
   dt too coarse for ε); its metrics are then NaN.
@@ -38,15 +46,17 @@ Execution: rows are grouped by modal model (each worker builds a model once and 
 into chunks of ``chunk_size`` rows and run on a ``concurrent.futures.ProcessPoolExecutor`` with
 one worker per core (``backend="processes"``, the default), in this process
 (``backend="serial"``) or on a Dask cluster (``backend="dask"``, needs ``dask.distributed``: pass
-a ``client``, or the current default client is used, or a local cluster of worker processes is
-started for the call; it works from the installed ``sweep`` launcher and from scripts without an
+a ``client``, e.g. ``connect("tcp://host:8786")`` of a running ``dask scheduler``, which the CLI
+does for ``--scheduler ADDRESS``; else the current default client is used, or a local cluster of
+worker processes is started for the call; it works from the installed ``sweep`` launcher and from scripts without an
 ``if __name__ == "__main__":`` guard, see ``_workers_skip_main_script``).
 
 The settings (duration, dt, settle_time, allowable_amplitude, chunk_size, max_workers) are
 checked before anything runs (``ValueError`` naming the setting). The CLI also refuses, with exit
 status 2 and one line naming the option and value, any value that is out of range on its own
 (``check_values``), a ``--set`` with several values, a parameter given twice and an output file
-it cannot write; ``--out -`` (the default) writes the CSV to stdout and the summary to stderr. Every run is one whole-trajectory, vectorised pass of the exact stepper
+it cannot write, and a ``--scheduler`` it cannot reach within ``--connect-timeout`` (naming the
+address); ``--out -`` (the default) writes the CSV to stdout and the summary to stderr. Every run is one whole-trajectory, vectorised pass of the exact stepper
 (``ftrm_ros.model.simulate``: the blocked scan of ``ModalStepper.run``), and all three backends give
 bit-identical tables.
 """
@@ -75,33 +85,42 @@ from ftrm_ros.model.motion import ConstantAcceleration, HarmonicDisturbance, Sta
 from ftrm_ros.model.params import BeamParams, Damping, ModelParams
 from ftrm_ros.model.simulate import InitialConditions, simulate
 from ftrm_ros.model.stability import LARGE_DEFLECTION_FRACTION, margins
+from ftrm_ros.sim.parameters import SPEC_BY_NAME
 
-#: Every parameter a sweep can vary, with its default (the paper's case of Section 3:
-#: a = 0.1 m/s², γ = 1 mm, ε = 5 rad/s, w(L,0) = −1 mm, ẇ(L,0) = 1 mm/s, no damping, 5 modes).
-SWEEP_PARAMETERS: dict[str, Any] = {
-    "epsilon": 5.0,              # ε [rad/s], disturbance frequency (Eq. 1)
-    "gamma": 0.001,              # γ [m], disturbance amplitude (Eq. 1)
-    "phase": 0.0,                # φ [rad] of γ sin(εt + φ) (0 in the paper)
-    "acceleration": 0.1,         # a [m/s²] of s0 = v t + ½ a t² (Eq. 18)
-    "velocity": 0.0,             # v [m/s], the stage velocity at t = 0 (a = 0: constant velocity)
-    "damping_ratio": 0.0,        # ζ of every mode (the paper has none)
-    "rayleigh_mass": 0.0,        # α [1/s] of C = αM + βK
-    "rayleigh_stiffness": 0.0,   # β [s]
-    "num_modes": 5,
-    "forcing": "corrected",      # "corrected" (Γ_n) or "paper" (Eq. 16 as printed)
-    "tip_mass": 0.0,             # M_t [kg], end effector at x = L
-    "tip_rotary_inertia": 0.0,   # J_t [kg m²]
-    "length": 0.575,             # L [m]
-    "width": 0.028,              # b [m]
-    "thickness": 0.001,          # h [m]
-    "youngs_modulus": 197e9,     # E [Pa]
-    "density": 7850.0,           # ρ [kg/m³]
-    "tip_deflection0": -0.001,   # w(L, 0) [m]
-    "tip_velocity0": 0.001,      # ẇ(L, 0) [m/s]
-    "initial_shape": "first_mode",
+#: Every parameter a sweep can vary, with its default, under the `sim` node's name (``SPECS`` of
+#: ``ftrm_ros.sim.parameters``: same names, same defaults). Names marked "sweep only" have no node
+#: parameter; they follow the node's naming. a = 0.1 m/s², γ = 1 mm, ε = 15 rad/s (the node's
+#: default, Fig. 6's near-resonant case), w(L,0) = −1 mm, ẇ(L,0) = 1 mm/s, no damping, 5 modes.
+_SWEEP_ONLY: dict[str, Any] = {
+    "motion.start_velocity": 0.0,     # v [m/s] of s0 = v t + ½ a t² (Eq. 18); the node starts at rest
+    "beam.rayleigh_mass": 0.0,        # α [1/s] of C = αM + βK
+    "beam.rayleigh_stiffness": 0.0,   # β [s]
+    "beam.tip_rotary_inertia": 0.0,   # J_t [kg m²] of the end effector at x = L
+    "initial.shape": "first_mode",    # shape the initial tip values are spread in (docs/model.md)
 }
-_INTEGER_PARAMETERS = {"num_modes"}
-_STRING_PARAMETERS = {"forcing", "initial_shape"}
+_ORDER = ("disturbance.frequency", "disturbance.amplitude", "disturbance.phase", "motion.acceleration",
+          "motion.start_velocity", "beam.damping_ratio", "beam.rayleigh_mass", "beam.rayleigh_stiffness",
+          "model.num_modes", "model.forcing", "beam.tip_mass", "beam.tip_rotary_inertia", "beam.length",
+          "beam.width", "beam.thickness", "beam.youngs_modulus", "beam.density", "initial.tip_deflection",
+          "initial.tip_velocity", "initial.shape")
+SWEEP_PARAMETERS: dict[str, Any] = {
+    name: _SWEEP_ONLY[name] if name in _SWEEP_ONLY else SPEC_BY_NAME[name].default for name in _ORDER}
+#: The sweep's former names (``sweep({"epsilon": ...})``, ``--grid gamma=...``), still accepted.
+ALIASES: dict[str, str] = {
+    "epsilon": "disturbance.frequency", "gamma": "disturbance.amplitude", "phase": "disturbance.phase",
+    "acceleration": "motion.acceleration", "velocity": "motion.start_velocity",
+    "damping_ratio": "beam.damping_ratio", "rayleigh_mass": "beam.rayleigh_mass",
+    "rayleigh_stiffness": "beam.rayleigh_stiffness", "num_modes": "model.num_modes", "forcing": "model.forcing",
+    "tip_mass": "beam.tip_mass", "tip_rotary_inertia": "beam.tip_rotary_inertia", "length": "beam.length",
+    "width": "beam.width", "thickness": "beam.thickness", "youngs_modulus": "beam.youngs_modulus",
+    "density": "beam.density", "tip_deflection0": "initial.tip_deflection",
+    "tip_velocity0": "initial.tip_velocity", "initial_shape": "initial.shape",
+}
+#: Node parameters that are settings of the whole sweep here, not grid parameters.
+_SETTING_OPTIONS = {"sim.dt": "--dt (dt=)", "sim.duration": "--duration (duration=)",
+                    "stability.tolerance": "--allowable-amplitude (allowable_amplitude=)"}
+_INTEGER_PARAMETERS = {"model.num_modes"}
+_STRING_PARAMETERS = {"model.forcing", "initial.shape"}
 
 #: Settings of the whole sweep, repeated in every row so that a CSV describes itself.
 SETTING_COLUMNS = ("duration", "dt", "settle_time", "allowable_amplitude")
@@ -111,8 +130,11 @@ METRIC_COLUMNS = (
     "band_half_width_1", "margin_1", "margin_paper_eq30_1", "min_margin", "min_margin_mode",
     "error",
 )
-#: Default allowable stationary tip amplitude W* of the margin columns [m] (≈ 1.7 % of L).
-DEFAULT_ALLOWABLE_AMPLITUDE = 0.01
+#: Default allowable stationary tip amplitude W* of the margin columns [m]: the node's
+#: ``stability.tolerance`` (5 mm, ≈ 0.9 % of L).
+DEFAULT_ALLOWABLE_AMPLITUDE = SPEC_BY_NAME["stability.tolerance"].default
+#: Default time step [s]: the node's ``sim.dt``.
+DEFAULT_DT = SPEC_BY_NAME["sim.dt"].default
 BACKENDS = ("processes", "serial", "dask")
 
 
@@ -135,17 +157,22 @@ class SweepTable:
     def __iter__(self):
         return iter(self.rows)
 
+    def _key(self, name: str) -> str:
+        return name if name in self.columns else ALIASES.get(name, name)
+
     def column(self, name: str) -> np.ndarray:
-        """One column as an array (float where the values are numbers)."""
-        values = [row[name] for row in self.rows]
+        """One column as an array (float where the values are numbers); aliases accepted."""
+        values = [row[self._key(name)] for row in self.rows]
         try:
             return np.asarray(values, dtype=float)
         except (TypeError, ValueError):
             return np.asarray(values, dtype=object)
 
-    def where(self, **conditions: Any) -> SweepTable:
-        """The rows whose columns equal ``conditions`` (floats compared exactly)."""
-        rows = [r for r in self.rows if all(r[k] == v for k, v in conditions.items())]
+    def where(self, conditions: Mapping[str, Any] | None = None, /, **more: Any) -> SweepTable:
+        """The rows whose columns equal ``conditions`` and ``more`` (floats compared exactly):
+        ``where({"model.forcing": "paper"})`` or, with an alias, ``where(forcing="paper")``."""
+        wanted = {self._key(k): v for k, v in {**(conditions or {}), **more}.items()}
+        rows = [r for r in self.rows if all(r[k] == v for k, v in wanted.items())]
         return SweepTable(rows, list(self.columns), self.elapsed, dict(self.meta))
 
     def to_csv(self, path: str | os.PathLike | io.TextIOBase | None = None) -> str | None:
@@ -207,16 +234,17 @@ def _coerce(name: str, value: Any) -> Any:
 
 
 def _build_objects(p: Mapping[str, Any]) -> tuple[BeamParams, ModelParams, StageMotion, InitialConditions]:
-    beam = BeamParams(length=p["length"], width=p["width"], thickness=p["thickness"],
-                      youngs_modulus=p["youngs_modulus"], density=p["density"],
-                      tip_mass=p["tip_mass"], tip_rotary_inertia=p["tip_rotary_inertia"])
-    model = ModelParams(num_modes=p["num_modes"], forcing=p["forcing"],
-                        damping=Damping(ratio=p["damping_ratio"], rayleigh_mass=p["rayleigh_mass"],
-                                        rayleigh_stiffness=p["rayleigh_stiffness"]))
-    disturbance = HarmonicDisturbance(p["gamma"], p["epsilon"], p["phase"])
-    motion = StageMotion(ConstantAcceleration(p["acceleration"], start_velocity=p["velocity"]),
+    beam = BeamParams(length=p["beam.length"], width=p["beam.width"], thickness=p["beam.thickness"],
+                      youngs_modulus=p["beam.youngs_modulus"], density=p["beam.density"],
+                      tip_mass=p["beam.tip_mass"], tip_rotary_inertia=p["beam.tip_rotary_inertia"])
+    model = ModelParams(num_modes=p["model.num_modes"], forcing=p["model.forcing"],
+                        damping=Damping(ratio=p["beam.damping_ratio"], rayleigh_mass=p["beam.rayleigh_mass"],
+                                        rayleigh_stiffness=p["beam.rayleigh_stiffness"]))
+    disturbance = HarmonicDisturbance(p["disturbance.amplitude"], p["disturbance.frequency"],
+                                      p["disturbance.phase"])
+    motion = StageMotion(ConstantAcceleration(p["motion.acceleration"], start_velocity=p["motion.start_velocity"]),
                          disturbance)
-    initial = InitialConditions(p["tip_deflection0"], p["tip_velocity0"], p["initial_shape"])
+    initial = InitialConditions(p["initial.tip_deflection"], p["initial.tip_velocity"], p["initial.shape"])
     return beam, model, motion, initial
 
 
@@ -262,7 +290,7 @@ def run_row(params: Mapping[str, Any], duration: float, dt: float, settle_time: 
     paper = margins(modal, harmonics, "paper_eq30", tolerance=allowable_amplitude)
     worst = int(np.argmin(amplitude.margin))
     row.update(
-        static_deflection=modal.static_tip_deflection(params["acceleration"]),
+        static_deflection=modal.static_tip_deflection(params["motion.acceleration"]),
         omega_1=float(modal.omega[0]),
         stationary_amplitude_1=float(amplitude.predicted_amplitude[0]),
         band_half_width_1=float(amplitude.half_width[0]),
@@ -286,18 +314,42 @@ def _run_chunk(chunk: Sequence[tuple[int, dict[str, Any]]], duration: float, dt:
 # The grid
 # --------------------------------------------------------------------------------------------
 
+def canonical_name(name: str) -> str:
+    """The canonical (the node's) spelling of a sweep parameter: ``"epsilon"`` → ``"disturbance.frequency"``.
+
+    Raises ``ValueError`` naming ``name`` (and the option to use for a node parameter that is a
+    setting of the whole sweep, like ``sim.dt``)."""
+    if name in SWEEP_PARAMETERS:
+        return name
+    if name in ALIASES:
+        return ALIASES[name]
+    if name in _SETTING_OPTIONS:
+        raise ValueError(f"{name!r} is a setting of the whole sweep: use {_SETTING_OPTIONS[name]}")
+    raise ValueError(f"unknown sweep parameter {name!r}; choose from " + ", ".join(SWEEP_PARAMETERS)
+                     + " (or their aliases " + ", ".join(ALIASES) + ")")
+
+
+def resolve_names(values: Mapping[str, Any], what: str = "parameters") -> dict[str, Any]:
+    """``values`` keyed by canonical names; ``ValueError`` for an unknown name or one given twice."""
+    out: dict[str, Any] = {}
+    spelled: dict[str, str] = {}
+    for name, value in values.items():
+        key = canonical_name(name)
+        if key in out:
+            raise ValueError(f"{what}: {key} is given twice (as {spelled[key]!r} and {name!r})")
+        out[key], spelled[key] = value, name
+    return out
+
+
 def expand_grid(grid: Mapping[str, Sequence[Any]], fixed: Mapping[str, Any] | None = None
                 ) -> list[dict[str, Any]]:
-    """All parameter sets of the full grid, in ``itertools.product`` order (last name fastest).
+    """All parameter sets of the full grid, in ``itertools.product`` order (last name fastest),
+    keyed by the canonical names (``SWEEP_PARAMETERS``; ``ALIASES`` are accepted on input).
 
-    Raises ``ValueError`` for a name not in ``SWEEP_PARAMETERS``, a name both in ``grid`` and
-    ``fixed``, or an empty value list.
+    Raises ``ValueError`` for a name not in ``SWEEP_PARAMETERS`` or ``ALIASES``, a name given
+    twice (under two spellings), a name both in ``grid`` and ``fixed``, or an empty value list.
     """
-    fixed = dict(fixed or {})
-    for name in itertools.chain(grid, fixed):
-        if name not in SWEEP_PARAMETERS:
-            raise ValueError(f"unknown sweep parameter {name!r}; choose from "
-                             + ", ".join(SWEEP_PARAMETERS))
+    grid, fixed = resolve_names(grid, "grid"), resolve_names(fixed or {}, "fixed")
     both = set(grid) & set(fixed)
     if both:
         raise ValueError(f"parameters both swept and fixed: {sorted(both)}")
@@ -345,7 +397,7 @@ def check_values(grid: Mapping[str, Sequence[Any]], fixed: Mapping[str, Any] | N
     that is out of its range whatever the others are (a negative length, ``forcing="bogus"``) is a
     typo, which the CLI refuses with this before running anything.
     """
-    expand_grid({}, dict(fixed or {}))  # unknown names
+    grid, fixed = resolve_names(grid, "grid"), resolve_names(fixed or {}, "fixed")
     expand_grid(grid)
     items = [(name, v, "swept") for name, values in grid.items()
              for v in [row[name] for row in expand_grid({name: values})]]
@@ -362,9 +414,10 @@ def check_values(grid: Mapping[str, Sequence[Any]], fixed: Mapping[str, Any] | N
 
 
 def _model_key(p: Mapping[str, Any]) -> tuple:
-    return tuple(str(p[k]) for k in ("length", "width", "thickness", "youngs_modulus", "density",
-                                     "tip_mass", "tip_rotary_inertia", "num_modes", "forcing",
-                                     "damping_ratio", "rayleigh_mass", "rayleigh_stiffness"))
+    return tuple(str(p[k]) for k in ("beam.length", "beam.width", "beam.thickness", "beam.youngs_modulus",
+                                     "beam.density", "beam.tip_mass", "beam.tip_rotary_inertia",
+                                     "model.num_modes", "model.forcing", "beam.damping_ratio",
+                                     "beam.rayleigh_mass", "beam.rayleigh_stiffness"))
 
 
 def _chunks(rows: list[dict[str, Any]], chunk_size: int) -> list[list[tuple[int, dict[str, Any]]]]:
@@ -431,7 +484,7 @@ def _progress_bar(progress: Any, total: int):
     return (lambda n: None), (lambda: None)
 
 
-def sweep(grid: Mapping[str, Sequence[Any]], duration: float = 10.0, dt: float = 1e-3, *,
+def sweep(grid: Mapping[str, Sequence[Any]], duration: float = 10.0, dt: float = DEFAULT_DT, *,
           fixed: Mapping[str, Any] | None = None, settle_time: float | None = None,
           allowable_amplitude: float = DEFAULT_ALLOWABLE_AMPLITUDE, backend: str = "processes",
           chunk_size: int | None = None, max_workers: int | None = None, client: Any = None,
@@ -439,18 +492,19 @@ def sweep(grid: Mapping[str, Sequence[Any]], duration: float = 10.0, dt: float =
     """Run the full grid ``grid`` (name → values) and return a tidy ``SweepTable``.
 
     Args:
-        grid: parameter name (``SWEEP_PARAMETERS``) → sequence of values; the grid is their
-            Cartesian product. A scalar is a one-value list.
+        grid: parameter name (``SWEEP_PARAMETERS``, or an alias of ``ALIASES``) → sequence of
+            values; the grid is their Cartesian product. A scalar is a one-value list.
         duration: simulated time per run [s] (0 ≤ t ≤ duration, both ends sampled).
-        dt: time step [s]; must resolve every ε with 8 steps a period (else an ``error`` row).
+        dt: time step [s] (default: the node's ``sim.dt``); must resolve every ε with 8 steps a
+            period (else an ``error`` row).
         fixed: values for parameters not swept (defaults: ``SWEEP_PARAMETERS``).
         settle_time: start of the "settled" window [s]; default duration/2.
-        allowable_amplitude: W* [m] of the margin columns.
+        allowable_amplitude: W* [m] of the margin columns (default: the node's ``stability.tolerance``).
         backend: "processes" (default; one worker process per core), "serial" or "dask".
         chunk_size: rows per task; default ≈ rows / (4 × workers), at least 1.
         max_workers: worker processes of the "processes" backend (default: usable cores).
-        client: a ``dask.distributed.Client`` for the "dask" backend (default: the current
-            client, or a temporary ``LocalCluster``).
+        client: a ``dask.distributed.Client`` for the "dask" backend, e.g. ``connect(address)``
+            of a running cluster (default: the current client, or a temporary ``LocalCluster``).
         progress: False, True (a tqdm bar) or any object with ``update(n)``.
     """
     if backend not in BACKENDS:
@@ -500,7 +554,7 @@ def sweep(grid: Mapping[str, Sequence[Any]], duration: float = 10.0, dt: float =
         table_rows.append({"run": index, **row})
     return SweepTable(table_rows, columns, elapsed,
                       meta={"backend": backend, "chunks": len(chunks), "chunk_size": int(chunk_size),
-                            "swept": list(grid)})
+                            "swept": list(resolve_names(grid, "grid"))})
 
 
 def _run_dask(task: Callable, chunks: list, client: Any, collect: Callable) -> None:
@@ -566,7 +620,7 @@ def parse_values(name: str, text: str) -> list[Any]:
     """``"0.001,0.003"`` → [0.001, 0.003]; ``"0:20:41"`` → 41 evenly spaced values 0 … 20.
 
     Raises ``ValueError`` naming the parameter and the text that is not a number."""
-    if name in _STRING_PARAMETERS:
+    if canonical_name(name) in _STRING_PARAMETERS:
         return [s.strip() for s in text.split(",") if s.strip()]
 
     def number(part: str, what: str = "a number") -> float:
@@ -594,53 +648,104 @@ def _name_value(text: str) -> tuple[str, str]:
     return name.strip(), value.strip()
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``sweep --grid epsilon=0:20:41 --grid gamma=0.001,0.003 --out sweep.csv``."""
+def _names_help() -> str:
+    spelled = {name: [a for a, c in ALIASES.items() if c == name] for name in SWEEP_PARAMETERS}
+    return "; ".join(f"{name} (default {SWEEP_PARAMETERS[name]!r}"
+                     + (f", alias {', '.join(spelled[name])}" if spelled[name] else "")
+                     + (", sweep only" if name in _SWEEP_ONLY else "") + ")" for name in SWEEP_PARAMETERS)
+
+
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sweep", description="Full-grid parameter sweep of the FTRM batch simulator; writes a "
-        "tidy CSV (one row per run: all parameters, peak, RMS, settled peak, margins). "
-        "Parameters: " + ", ".join(SWEEP_PARAMETERS) + ".")
+        "tidy CSV (one row per run: all parameters, peak, RMS, settled peak, margins). Parameters, "
+        "named and defaulted as the sim node's (docs/sweep.md): " + _names_help() + ".")
     parser.add_argument("--grid", action="append", type=_name_value, default=[], metavar="NAME=VALUES",
-                        help="a swept parameter: comma list (forcing=corrected,paper) or "
-                        "start:stop:num (epsilon=0:20:41); repeat for a full grid")
+                        help="a swept parameter: comma list (model.forcing=corrected,paper) or "
+                        "start:stop:num (disturbance.frequency=0:20:41); repeat for a full grid")
     parser.add_argument("--set", action="append", type=_name_value, default=[], metavar="NAME=VALUE",
-                        help="a fixed parameter value (default: the paper's case)")
+                        help="a fixed parameter value (default: the node's default)")
     parser.add_argument("--duration", type=float, default=10.0, help="simulated time per run [s]")
-    parser.add_argument("--dt", type=float, default=1e-3, help="time step [s]")
+    parser.add_argument("--dt", type=float, default=DEFAULT_DT, help="time step [s] (default: sim.dt)")
     parser.add_argument("--settle-time", type=float, default=None,
                         help="start of the settled window [s] (default duration/2)")
     parser.add_argument("--allowable-amplitude", type=float, default=DEFAULT_ALLOWABLE_AMPLITUDE,
-                        help="W* of the margin columns [m]")
-    parser.add_argument("--backend", choices=BACKENDS, default="processes")
+                        help="W* of the margin columns [m] (default: stability.tolerance, "
+                        f"{DEFAULT_ALLOWABLE_AMPLITUDE:g} m)")
+    parser.add_argument("--backend", choices=BACKENDS, default=None,
+                        help="processes (default), serial, or dask (a local cluster unless --scheduler)")
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="run on the Dask cluster of this scheduler, e.g. tcp://127.0.0.1:8786 "
+                        "(implies --backend dask)")
+    parser.add_argument("--connect-timeout", type=float, default=5.0, metavar="SECONDS",
+                        help="how long to try to reach --scheduler (default 5 s)")
     parser.add_argument("--chunk-size", type=int, default=None)
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--out", default="-", help="CSV file, or - for stdout")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def _grid_and_fixed(args: argparse.Namespace) -> tuple[dict[str, list[Any]], dict[str, Any]]:
+    """--grid and --set as canonical name → values / value; ``ValueError`` naming the option."""
+    grid: dict[str, list[Any]] = {}
+    fixed: dict[str, Any] = {}
+    for option, pairs, target in (("--grid", args.grid, grid), ("--set", args.set, fixed)):
+        for name, value in pairs:
+            key = canonical_name(name)
+            if key in target:
+                raise ValueError(f"{option} {name} is given twice" + ("" if key == name else f" (as {key})"))
+            try:
+                values = parse_values(name, value)
+            except ValueError as exc:
+                raise ValueError(f"{option} {exc}") from None
+            if option == "--set" and len(values) != 1:
+                raise ValueError(f"--set {name}={value}: a fixed parameter takes one value, got "
+                                 f"{len(values)} (use --grid to sweep it)")
+            target[key] = values if option == "--grid" else values[0]
+    return grid, fixed
+
+
+def connect(address: str, timeout: float = 5.0):
+    """A ``dask.distributed.Client`` of the running scheduler at ``address``; ``ValueError`` (one
+    line naming the address) when it cannot be reached within ``timeout`` seconds."""
+    try:
+        from dask.distributed import Client
+    except ImportError as exc:
+        raise ImportError("--scheduler needs dask.distributed (pip install 'dask[distributed]')") from exc
+    try:
+        return Client(address, timeout=timeout)
+    except (OSError, TimeoutError, ValueError) as exc:
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise ValueError(f"cannot reach the Dask scheduler at {address} within {timeout:g} s: {reason}") from None
+
+
+def _check_cli(args: argparse.Namespace) -> str:
+    """The options' own errors (``ValueError`` naming the option); returns the backend."""
+    try:
+        check_settings(args.duration, args.dt, args.settle_time, args.allowable_amplitude)
+    except ParameterError as exc:
+        raise ValueError(f"--{exc.name.replace('_', '-')} {exc.value!r}: {exc.allowed}") from None
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    if args.scheduler is not None:
+        if args.backend not in (None, "dask"):
+            raise ValueError(f"--scheduler runs on a Dask cluster: it cannot go with --backend {args.backend}")
+        if not args.connect_timeout > 0:
+            raise ValueError(f"--connect-timeout must be > 0 s, got {args.connect_timeout}")
+        return "dask"
+    return args.backend or "processes"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``sweep --grid disturbance.frequency=0:20:41 --grid disturbance.amplitude=0.001,0.003 --out sweep.csv``."""
+    args = _parser().parse_args(argv)
     single_threaded_blas()  # a program of its own: one BLAS thread, as in the workers
     created = False  # the output file did not exist before: remove it when nothing is written
     try:
-        grid: dict[str, list[Any]] = {}
-        fixed: dict[str, Any] = {}
-        for option, pairs, target in (("--grid", args.grid, grid), ("--set", args.set, fixed)):
-            for name, value in pairs:
-                if name in target:
-                    raise ValueError(f"{option} {name} is given twice")
-                try:
-                    values = parse_values(name, value)
-                except ValueError as exc:
-                    raise ValueError(f"{option} {exc}") from None
-                if option == "--set" and len(values) != 1:
-                    raise ValueError(f"--set {name}={value}: a fixed parameter takes one value, got "
-                                     f"{len(values)} (use --grid to sweep it)")
-                target[name] = values if option == "--grid" else values[0]
+        grid, fixed = _grid_and_fixed(args)
         check_values(grid, fixed)
-        try:
-            check_settings(args.duration, args.dt, args.settle_time, args.allowable_amplitude)
-        except ParameterError as exc:
-            raise ValueError(f"--{exc.name.replace('_', '-')} {exc.value!r}: {exc.allowed}") from None
-        if args.workers is not None and args.workers < 1:
-            raise ValueError(f"--workers must be >= 1, got {args.workers}")
+        backend = _check_cli(args)
         if args.out != "-":  # fail before the runs, not after them (and truncate nothing yet)
             exists = os.path.lexists(args.out)
             try:
@@ -648,9 +753,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                     created = not exists
             except OSError as exc:
                 raise ValueError(f"cannot write {args.out}: {exc.strerror or exc}") from None
-        table = sweep(grid, args.duration, args.dt, fixed=fixed, settle_time=args.settle_time,
-                      allowable_amplitude=args.allowable_amplitude, backend=args.backend,
-                      chunk_size=args.chunk_size, max_workers=args.workers, progress=not args.quiet)
+        with contextlib.ExitStack() as stack:
+            client = None
+            if args.scheduler is not None:
+                client = stack.enter_context(connect(args.scheduler, args.connect_timeout))
+            table = sweep(grid, args.duration, args.dt, fixed=fixed, settle_time=args.settle_time,
+                          allowable_amplitude=args.allowable_amplitude, backend=backend,
+                          chunk_size=args.chunk_size, max_workers=args.workers, client=client,
+                          progress=not args.quiet)
         if args.out == "-":
             table.to_csv(sys.stdout)
         else:
@@ -665,7 +775,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if not args.quiet:
         failed = sum(1 for r in table.rows if r["error"])
-        print(f"sweep: {len(table)} runs in {table.elapsed:.2f} s ({table.meta['backend']}, "
+        where = f" on {args.scheduler}" if args.scheduler else ""
+        print(f"sweep: {len(table)} runs in {table.elapsed:.2f} s ({table.meta['backend']}{where}, "
               f"{table.meta['chunks']} chunks){f', {failed} failed' if failed else ''}",
               file=sys.stderr)
     return 0

@@ -246,3 +246,40 @@ def test_fig5_bands_and_paper_eq30_against_closed_forms(figures_dir):
             eps = w + sigma
             amplitude = p * gamma * eps**2 / abs(w**2 - eps**2)
             assert amplitude == pytest.approx(allowable, rel=1e-6)
+
+
+COMMITTED = Path(__file__).resolve().parents[2] / "figures"
+
+
+def test_committed_fig5_csv_regenerates_byte_for_byte_and_pngs_carry_no_metadata(figures_dir, tmp_path):
+    """`make figures` regenerates the committed outputs identically: Fig. 5's CSV from the fixture's
+    fresh run equals figures/fig5_sigma_gamma.csv byte for byte (a stale commit, a time stamp or a
+    formatting change fails here), and figure5 run again in this process writes the same CSV and
+    PNG bytes. The PNGs hold no text or time chunk (no date, no version)."""
+    from ftrm_ros.model.modes import build_modal_model
+    from ftrm_ros.model.params import BeamParams, ModelParams
+    from ftrm_ros.paper import figures
+
+    name = "fig5_sigma_gamma.csv"
+    assert (figures_dir / name).read_bytes() == (COMMITTED / name).read_bytes(), \
+        "figures/ is stale or not reproducible: run `make figures`"
+    models = {f: build_modal_model(BeamParams(), ModelParams(forcing=f)) for f in figures.FORCINGS}
+
+    class Bar:
+        def update(self, n):
+            pass
+
+    figures.figure5(figures.Context(tmp_path, figures.FORCINGS, models, Bar(), "serial"))
+    for produced in (name, "fig5_sigma_gamma.png"):
+        assert (tmp_path / produced).read_bytes() == (figures_dir / produced).read_bytes(), produced
+    for png in sorted(figures_dir.glob("*.png")):
+        data = png.read_bytes()
+        chunks, at = [], 8
+        while at < len(data):
+            length = int.from_bytes(data[at:at + 4], "big")
+            chunks.append(data[at + 4:at + 8].decode("ascii"))
+            at += 12 + length
+        assert chunks[0] == "IHDR" and chunks[-1] == "IEND", (png.name, chunks)
+        assert not {"tEXt", "iTXt", "zTXt", "tIME"} & set(chunks), (png.name, chunks)
+    summary = json.loads((figures_dir / "summary.json").read_text())
+    assert not {"run_time_seconds", "seconds_per_figure"} & set(summary)  # no wall-clock times

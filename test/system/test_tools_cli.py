@@ -146,13 +146,13 @@ def test_sweep_cli_rows_equal_the_library_and_the_closed_form(serial_csv):
                   fixed={"acceleration": 0.5}, backend="serial")
     assert serial_csv == table.to_csv()
     rows = list(csv.DictReader(io.StringIO(serial_csv)))
-    assert [(float(r["epsilon"]), float(r["gamma"])) for r in rows] == [(5.0, 0.001), (5.0, 0.003),
-                                                                         (15.0, 0.001), (15.0, 0.003)]
+    assert [(float(r["disturbance.frequency"]), float(r["disturbance.amplitude"])) for r in rows] == [
+        (5.0, 0.001), (5.0, 0.003), (15.0, 0.001), (15.0, 0.003)]
     assert [int(r["run"]) for r in rows] == [0, 1, 2, 3]
     t = np.arange(1501) * 1e-3
     for r in rows:
-        assert r["error"] == "" and float(r["acceleration"]) == 0.5 and float(r["duration"]) == 1.5
-        w = closed_form_tip(float(r["epsilon"]), float(r["gamma"]), 0.5, t)
+        assert r["error"] == "" and float(r["motion.acceleration"]) == 0.5 and float(r["duration"]) == 1.5
+        w = closed_form_tip(float(r["disturbance.frequency"]), float(r["disturbance.amplitude"]), 0.5, t)
         peak = np.abs(w).max()
         assert float(r["peak"]) == pytest.approx(peak, rel=1e-9, abs=0)
         assert float(r["rms"]) == pytest.approx(np.sqrt(np.mean(w**2)), rel=1e-9, abs=0)
@@ -198,14 +198,19 @@ SWEEP_ERRORS = [
     (["--grid", "epsilon=0:20:x"], "'x' is not a whole number of values"),
     (["--grid", "epsilon=0:20:0"], "number of values must be a whole number >= 1"),
     (["--grid", "epsilon=1:2"], "start:stop:num"),
-    (["--grid", "epsilon="], "'epsilon' has no values"),
+    (["--grid", "epsilon="], "'disturbance.frequency' has no values"),
     (["--grid", "gamma=1", "--grid", "gamma=2"], "--grid gamma is given twice"),
     (["--set", "gamma=0.001,0.002"], "--set gamma=0.001,0.002: a fixed parameter takes one value"),
-    (["--set", "gamma=0.001", "--grid", "gamma=0.002"], "both swept and fixed: ['gamma']"),
-    (["--grid", "forcing=corrected,bogus"], "swept parameter forcing: model.forcing = 'bogus'"),
-    (["--set", "num_modes=2.5"], "fixed parameter num_modes: model.num_modes = 2.5"),
-    (["--grid", "length=0.5,-1"], "swept parameter length: beam.length = -1.0"),
-    (["--grid", "gamma=inf"], "swept parameter gamma: disturbance.amplitude = inf"),
+    (["--set", "gamma=0.001", "--grid", "gamma=0.002"], "both swept and fixed: ['disturbance.amplitude']"),
+    (["--grid", "forcing=corrected,bogus"], "swept parameter model.forcing: model.forcing = 'bogus'"),
+    (["--set", "num_modes=2.5"], "fixed parameter model.num_modes: model.num_modes = 2.5"),
+    (["--grid", "beam.length=0.5,-1"], "swept parameter beam.length: beam.length = -1.0"),
+    (["--grid", "gamma=inf"], "swept parameter disturbance.amplitude: disturbance.amplitude = inf"),
+    (["--grid", "epsilon=5", "--grid", "disturbance.frequency=6"],
+     "--grid disturbance.frequency is given twice"),
+    (["--set", "sim.dt=0.001"], "'sim.dt' is a setting of the whole sweep: use --dt"),
+    (["--set", "stage.mass=2"], "unknown sweep parameter 'stage.mass'"),
+    (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler runs on a Dask cluster: it cannot go with --backend serial"),
     (["--duration", "-1"], "--duration -1.0: must be a finite real number >= 0"),
     (["--duration", "nan"], "--duration nan"),
     (["--dt", "0"], "--dt 0.0: must be a finite real number >= 1e-07"),
@@ -234,8 +239,8 @@ def test_sweep_cli_errors_from_the_installed_program(tmp_path, capsys):
     bad = run("sweep", "--grid", "forcing=corrected,typo", "--duration", "0.5", "--backend", "serial",
               "--out", tmp_path / "x.csv")
     assert bad.returncode == 2 and bad.stdout == "" and "Traceback" not in bad.stderr
-    assert bad.stderr.strip() == ("sweep: error: swept parameter forcing: model.forcing = 'typo' is not allowed: "
-                                  "must be one of corrected | paper")
+    assert bad.stderr.strip() == ("sweep: error: swept parameter model.forcing: model.forcing = 'typo' is not "
+                                  "allowed: must be one of corrected | paper")
     assert not (tmp_path / "x.csv").exists()
     # The output is checked before anything runs; a refused run leaves an existing file alone.
     assert main(["--duration", "0.5", "--backend", "serial", "--out", str(tmp_path / "no" / "x.csv")]) == 2

@@ -1,17 +1,29 @@
-"""The sweep API and CLI: grid shape, columns, backends, and values against direct runs and theory."""
+"""The sweep API and CLI: grid shape, columns, names and defaults (the node's), backends, and values
+against direct runs and theory."""
 import csv
 import io
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
 from ftrm_ros.model.motion import ConstantAcceleration, HarmonicDisturbance, StageMotion
 from ftrm_ros.model.params import BeamParams, Damping, ModelParams
 from ftrm_ros.model.simulate import InitialConditions, simulate
-from ftrm_ros.tools.sweep import METRIC_COLUMNS, SETTING_COLUMNS, SWEEP_PARAMETERS, expand_grid, main, sweep
+from ftrm_ros.tools.sweep import (
+    ALIASES,
+    DEFAULT_ALLOWABLE_AMPLITUDE,
+    METRIC_COLUMNS,
+    SETTING_COLUMNS,
+    SWEEP_PARAMETERS,
+    expand_grid,
+    main,
+    sweep,
+)
 
 LENGTH = 0.575
 SMALL_GRID = {"epsilon": [5.0, 15.0], "gamma": [0.001, 0.003], "forcing": ["corrected", "paper"],
@@ -44,13 +56,13 @@ def test_rows_columns_and_grid_order(serial_table):
     assert table.columns == ["run", *SWEEP_PARAMETERS, *SETTING_COLUMNS, *METRIC_COLUMNS]
     assert [r["run"] for r in table.rows] == list(range(16))
     # itertools.product order, the last grid name fastest
-    assert [r["tip_mass"] for r in table.rows[:4]] == [0.0, 0.02, 0.0, 0.02]
-    assert [r["forcing"] for r in table.rows[:4]] == ["corrected", "corrected", "paper", "paper"]
-    assert all(r["epsilon"] == 5.0 for r in table.rows[:8])
-    # parameters not swept carry the paper's defaults
-    assert all(r["acceleration"] == 0.1 and r["num_modes"] == 5 for r in table.rows)
+    assert [r["beam.tip_mass"] for r in table.rows[:4]] == [0.0, 0.02, 0.0, 0.02]
+    assert [r["model.forcing"] for r in table.rows[:4]] == ["corrected", "corrected", "paper", "paper"]
+    assert all(r["disturbance.frequency"] == 5.0 for r in table.rows[:8])
+    # parameters not swept carry the node's defaults
+    assert all(r["motion.acceleration"] == 0.1 and r["model.num_modes"] == 5 for r in table.rows)
     # the paper's model has no tip mass: those rows carry an error and NaN metrics
-    bad = [r for r in table.rows if r["forcing"] == "paper" and r["tip_mass"] > 0]
+    bad = [r for r in table.rows if r["model.forcing"] == "paper" and r["beam.tip_mass"] > 0]
     assert len(bad) == 4
     assert all("tip_mass" in r["error"] and math.isnan(r["peak"]) for r in bad)
     assert all(r["error"] == "" and r["peak"] > 0 for r in table.rows if r not in bad)
@@ -129,9 +141,65 @@ def test_csv_round_trip_and_cli(tmp_path, serial_table):
                  "--duration", "1", "--backend", "serial", "--out", str(out), "--quiet"]) == 0
     rows = list(csv.DictReader(open(out, encoding="utf-8")))
     assert len(rows) == 6
-    assert {float(r["gamma"]) for r in rows} == {0.001, 0.002, 0.003}
-    assert all(float(r["acceleration"]) == 0.5 and float(r["duration"]) == 1.0 for r in rows)
+    assert {float(r["disturbance.amplitude"]) for r in rows} == {0.001, 0.002, 0.003}
+    assert all(float(r["motion.acceleration"]) == 0.5 and float(r["duration"]) == 1.0 for r in rows)
     assert main(["--grid", "no_such_parameter=1", "--quiet"]) == 2
+
+
+def node_defaults() -> dict:
+    """The `sim` node's defaults from its params file config/ftrm.yaml, as dotted names."""
+    text = (Path(__file__).resolve().parents[2] / "config" / "ftrm.yaml").read_text()
+    (node,) = yaml.safe_load(text).values()  # one entry: "/**" (any node name) or the node name
+    tree = node["ros__parameters"]
+    return {f"{group}.{name}": value for group, values in tree.items() for name, value in values.items()}
+
+
+#: The names the sweep has and the node has not (docs/sweep.md).
+SWEEP_ONLY = {"motion.start_velocity": 0.0, "beam.rayleigh_mass": 0.0, "beam.rayleigh_stiffness": 0.0,
+              "beam.tip_rotary_inertia": 0.0, "initial.shape": "first_mode"}
+
+
+def test_parameter_names_and_defaults_are_the_nodes():
+    node = node_defaults()
+    assert node["disturbance.frequency"] == 15.0 and node["stability.tolerance"] == 0.005  # read right
+    shared = {name: default for name, default in SWEEP_PARAMETERS.items() if name not in SWEEP_ONLY}
+    assert len(shared) == 15
+    for name, default in shared.items():
+        assert name in node, name
+        assert default == node[name] and type(default) is type(node[name]), (name, default, node[name])
+    assert {n: SWEEP_PARAMETERS[n] for n in SWEEP_ONLY} == SWEEP_ONLY
+    assert not set(SWEEP_ONLY) & set(node)
+    # W* of the margin columns: the node's stability.tolerance (5 mm; it was 10 mm before)
+    assert DEFAULT_ALLOWABLE_AMPLITUDE == node["stability.tolerance"]
+    row = sweep({"gamma": [0.001]}, duration=0.1, backend="serial").rows[0]
+    assert row["allowable_amplitude"] == 0.005
+    assert {k: v for k, v in row.items() if k in SWEEP_PARAMETERS} == SWEEP_PARAMETERS | {"disturbance.amplitude": 0.001}
+
+
+def test_old_names_are_aliases_of_the_node_names():
+    assert ALIASES["epsilon"] == "disturbance.frequency" and ALIASES["gamma"] == "disturbance.amplitude"
+    assert ALIASES["tip_deflection0"] == "initial.tip_deflection" and ALIASES["length"] == "beam.length"
+    assert set(ALIASES.values()) == set(SWEEP_PARAMETERS)  # every parameter keeps its old name
+    old = expand_grid({"epsilon": [5.0, 15.0], "length": [0.5]}, fixed={"tip_deflection0": 0.0, "forcing": "paper"})
+    new = expand_grid({"disturbance.frequency": [5.0, 15.0], "beam.length": [0.5]},
+                      fixed={"initial.tip_deflection": 0.0, "model.forcing": "paper"})
+    assert old == new and [r["disturbance.frequency"] for r in new] == [5.0, 15.0]
+    assert all(r["beam.length"] == 0.5 and r["model.forcing"] == "paper" and r["initial.tip_deflection"] == 0.0
+               for r in new)
+    with pytest.raises(ValueError, match="disturbance.frequency is given twice"):
+        expand_grid({"epsilon": [5.0], "disturbance.frequency": [6.0]})
+    with pytest.raises(ValueError, match=r"both swept and fixed: \['disturbance.amplitude'\]"):
+        expand_grid({"gamma": [1e-3]}, fixed={"disturbance.amplitude": 2e-3})
+    with pytest.raises(ValueError, match="'sim.dt' is a setting of the whole sweep: use --dt"):
+        expand_grid({"sim.dt": [1e-3]})
+
+
+def test_table_where_and_column_take_both_spellings(serial_table):
+    by_alias = serial_table.where(forcing="paper", epsilon=15.0)
+    by_name = serial_table.where({"model.forcing": "paper", "disturbance.frequency": 15.0})
+    assert [r["run"] for r in by_alias] == [r["run"] for r in by_name] == [10, 11, 14, 15]
+    np.testing.assert_array_equal(by_alias.column("gamma"), [0.001, 0.001, 0.003, 0.003])
+    np.testing.assert_array_equal(by_alias.column("gamma"), by_name.column("disturbance.amplitude"))
 
 
 def test_bad_grids_are_refused():
