@@ -12,8 +12,8 @@ import pytest
 from ftrm_ros.model.axial import build_axial_model
 from ftrm_ros.model.floquet import HillSystem, characteristic_exponent, tongue
 from ftrm_ros.model.motion import ConstantAcceleration, StageMotion
-from ftrm_ros.model.params import BeamParams, ModelParams
 from ftrm_ros.model.parametric import AxialLoad, simulate_parametric
+from ftrm_ros.model.params import BeamParams, ModelParams
 from ftrm_ros.model.simulate import InitialConditions
 from ftrm_ros.validation import fe_axial
 

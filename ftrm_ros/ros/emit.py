@@ -1,0 +1,231 @@
+"""From frames to sinks: what the `sim` node does with each block the engine advances (issue 10's
+"engine → frames → sinks").
+
+``FrameSinks`` is the half of :class:`ftrm_ros.ros.node.SimNode` that consumes a
+:class:`ftrm_ros.sim.frames.Frame`: the high-rate topics become CDR rows for the whole block
+(``ftrm_ros.bag.cdr``) handed as one batch to the recorder and the live Foxglove server and, per
+message, to the DDS publishers (directly, or through the :class:`ftrm_ros.ros.outbox.Outbox`
+while the middleware stalls); the marker, margins and diagnostics are built at their own steps.
+It is a mixin of the node (it reads the node's engine, publishers, recorder and counters), kept
+in its own file so that the node file holds set-up, callbacks and the loop only.
+"""
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+
+import numpy as np
+from rclpy.serialization import serialize_message
+
+from ftrm_ros.bag import cdr
+from ftrm_ros.model.stability import is_large_deflection
+from ftrm_ros.ros import diagnostics
+from ftrm_ros.ros.messages import multiarray
+from ftrm_ros.sim.frames import Frame
+
+MARKER_RATE_HZ = 30.0
+MARGINS_RATE_HZ = 10.0
+DIAGNOSTICS_RATE_HZ = 1.0
+
+
+class FrameSinks:
+    """The node's outputs of a block (mixin of ``SimNode``; see the module docstring)."""
+
+    def _emit(self, frame: Frame, every: int) -> None:
+        """Hand a block's outputs to the sinks, in step order: the DDS publishers and the recording.
+
+        The high-rate topics (every ``every`` steps; ``/clock`` at ``sim.clock_rate``) become CDR
+        rows for the whole block at once (``ftrm_ros.bag.cdr``) and go to the recorder as one batch,
+        which writes them in log-time order; markers, margins and diagnostics are built at their
+        own steps. As fast as possible, nothing is published on a topic that no subscriber matches
+        (a latched margins message is republished only when it changes).
+        """
+        now = self._time_offset_ns + frame.steps * self._dt_ns
+        rare = self._rare_steps(now)
+        rec = self.recorder
+        streams = self._stream_rows(frame, now, every)
+        live = [(pub, idx, data) for pub, _, idx, data in streams if self._realtime or pub.get_subscription_count()]
+        if rec is not None and not self._realtime:
+            self._wait_for_recorder(sum(idx.size for _, _, idx, _ in streams) + len(rare))
+        with rec.batch() if rec is not None else contextlib.nullcontext():
+            for _, topic, idx, data in streams:
+                log_times = np.maximum(now[idx], 1)
+                if rec is not None:
+                    rec.write_rows(topic, data, log_times)
+                if self.viz is not None:
+                    self.viz.write_rows(topic, data, log_times)
+            if not live:
+                for j, kind in rare:
+                    self._publish_rare(kind, frame, j, int(now[j]))
+                return
+            # Live: every message in step order, the streams (in table order) before the rare ones.
+            events = [(int(j), k, i) for k, (_, idx, _) in enumerate(live) for i, j in enumerate(idx.tolist())]
+            events += [(j, len(live) + rank, kind) for rank, (j, kind) in enumerate(rare)]
+            for j, k, item in sorted(events):
+                if k < len(live):
+                    pub, _, data = live[k]
+                    self._send(pub, data[item].tobytes())
+                else:
+                    self._publish_rare(item, frame, j, int(now[j]))
+
+    def _rare_steps(self, now: np.ndarray) -> list[tuple[int, str]]:
+        """(step in the frame, kind) of the markers, margins and diagnostics due in a block, in
+        step order and, at one step, in that order."""
+        due = [(int(j), rank, kind) for rank, (kind, rate) in enumerate(
+            (("marker", MARKER_RATE_HZ), ("margins", MARGINS_RATE_HZ), ("diagnostics", DIAGNOSTICS_RATE_HZ)))
+            for j in np.flatnonzero(now % int(round(1e9 / rate)) < self._dt_ns)]
+        return [(j, kind) for j, _, kind in sorted(due)]
+
+    def _wait_for_recorder(self, count: int) -> None:
+        """As fast as possible nothing may be lost: wait until the recorder's queue has room for
+        ``count`` more messages (it never blocks a caller itself; in real time it drops, counted)."""
+        rec = self.recorder
+        room = getattr(rec, "max_queue", None)
+        if room is None or rec.closed:
+            return
+        count = min(count, room)  # a block larger than the queue (never planned) must not wait forever
+        while rec.messages_queued + count > room and not self._stop.is_set() and rec.error is None \
+                and not rec.closed:
+            self._stop.wait(0.001)
+
+    def _publish_rare(self, kind: str, frame: Frame, j: int, now: int) -> None:
+        pub = {"marker": self.pub_marker, "margins": self.pub_margins, "diagnostics": self.pub_diagnostics}[kind]
+        send = self._realtime or pub.get_subscription_count() > 0
+        if not send and self.recorder is None and not (self.viz is not None and self.viz.has_subscribers(pub.topic_name)):
+            return  # as fast as possible with nobody listening (latched margins stay current: they
+            # are published whenever they change, ``_apply_boundary``)
+        if kind == "marker":
+            self._publish_marker(now, frame.eta[j], float(frame.stage_position[j]), send)
+        elif kind == "margins":
+            self._publish_margins(now, send)
+        else:
+            self._publish_diagnostics(now, float(frame.tip[j]), send)
+
+    # -- publishing -----------------------------------------------------------------------------
+    def _publish(self, pub, topic: str, msg, at_ns: int | None = None, send: bool = True) -> None:
+        """Publish ``msg`` (``_send``, unless not ``send``) and record it at ``at_ns`` (default:
+        now), serialised once."""
+        data = msg if self.recorder is None and self.viz is None else serialize_message(msg)
+        if send:
+            self._send(pub, data)
+        log_time = max(self.now_ns if at_ns is None else at_ns, 1)
+        if self.recorder is not None:
+            self.recorder.write(topic, data, log_time)
+        if self.viz is not None:
+            self.viz.write(topic, data, log_time)
+
+    def _send(self, pub, data) -> None:
+        """Publish a message or its CDR bytes, directly or through the ``Outbox`` while the
+        middleware is slow.
+
+        Publishing is done in place while it is healthy (handing every message to another
+        thread cost ~5 points of a core at 1 kHz and 15 % of the fast mode, measured). When the
+        loop falls behind real time while publishing takes a large share of it (``LATE_S``,
+        ``PUBLISH_SHARE``: a stalled middleware, e.g. a SIGKILLed subscriber makes Fast DDS ~6×
+        slower until its lease expires), publishing goes to the outbox for ``DIVERT_S``, so the
+        loop keeps real time; the outbox drops its oldest messages past its
+        capacity (counted) in real time, and makes the loop wait as fast as possible. The order of
+        messages is kept: publishing goes direct again only once the outbox is idle.
+        """
+        if self._publish_direct:  # decided once a tick by the physics thread (``_choose_publishing``)
+            start = time.perf_counter()
+            try:
+                pub.publish(data)
+            except Exception:  # noqa: BLE001 - re-raised unless the context is down
+                if self.context.ok():
+                    raise
+                # SIGINT/SIGTERM shut the context down mid-step: nobody can receive this any
+                # more, but the step is counted, so it is still recorded and the loop ends at its
+                # next check of the context.
+            self._tick_publish_s += time.perf_counter() - start
+        else:
+            if not isinstance(data, bytes):
+                data = serialize_message(data)
+            on_loop = threading.current_thread() is getattr(self, "_loop", None)
+            self.outbox.put(pub, data, droppable=pub in self._stream_publishers, block=not self._realtime,
+                            kick=not on_loop or self.paused)
+
+    def _choose_publishing(self) -> None:
+        """Direct or through the outbox, for this tick (physics thread; see ``_publish``)."""
+        self._realtime = self.engine.config["sim.realtime_factor"] > 0
+        self._tick_publish_s = 0.0
+        outbox = self.outbox
+        if not outbox.alive:  # never expected (its loop catches everything); then publish in place
+            self._publish_direct = True
+            return
+        self._publish_direct = (not self._realtime or time.monotonic() >= self._divert_until) and outbox.idle
+
+    def _stream_rows(self, frame: Frame, now: np.ndarray, every: int) -> list:
+        """(publisher, topic, row indices into ``frame``, CDR rows) of the high-rate topics due in
+        ``frame`` (stamped ``now`` [ns]) that anyone takes: the recording, real-time publishing,
+        or a matched subscriber. Published and recorded as the same bytes."""
+        rec, realtime_, viz = self.recorder, self._realtime, self.viz
+
+        def wanted(pub) -> bool:
+            return (rec is not None or realtime_ or pub.get_subscription_count() > 0
+                    or (viz is not None and viz.has_subscribers(pub.topic_name)))
+        out = []
+        rows = np.flatnonzero(frame.steps % every == 0)
+        if rows.size and any(wanted(pub) for pub in (self.pub_deflection, self.pub_position, self.pub_joints,
+                                                     self.pub_modes)):
+            t, w, s = now[rows], frame.tip[rows], frame.stage_position[rows]
+            zeros = np.zeros(rows.size)
+            out += [(self.pub_deflection, self.topic_deflection, rows, cdr.vector3_stamped(t, zeros, w, zeros, "stage")),
+                    (self.pub_position, self.topic_position, rows,
+                     cdr.point_stamped(t, np.full(rows.size, self.engine.modal.beam.length), s + w, zeros, "world")),
+                    (self.pub_joints, self.topic_joints, rows,
+                     cdr.joint_state(t, ("stage",), s[:, None], frame.stage_velocity[rows][:, None],
+                                     frame.drive_force[rows][:, None])),
+                    (self.pub_modes, self.topic_modes, rows, cdr.float64_multiarray(frame.eta[rows], "mode"))]
+        config = self.engine.config
+        if config["sim.publish_clock"] and self.pub_clock is not None:
+            clock_every = max(1, int(round(1.0 / (config["sim.clock_rate"] * self.engine.dt))))
+            ticks = np.flatnonzero(frame.steps % clock_every == 0)
+            if ticks.size and wanted(self.pub_clock):
+                out.append((self.pub_clock, self.topics["clock"], ticks, cdr.clock(now[ticks])))
+        return out
+
+    def _publish_marker(self, now: int, eta: np.ndarray, stage_position: float, send: bool = True) -> None:
+        eng = self.engine
+        marker = self._marker.message(eng.modal, eng.margins_version, now, eta, stage_position)
+        self._publish(self.pub_marker, self.pub_marker.topic_name, marker, now, send)
+
+    def _publish_margins(self, at_ns: int | None = None, send: bool = True) -> None:
+        msg = multiarray(self.engine.margins.margin, "mode")
+        self._publish(self.pub_margins, self.pub_margins.topic_name, msg, at_ns, send)
+
+    def _lag_s(self) -> float:
+        """How far the loop is behind its schedule now [s] (0 as fast as possible or paused)."""
+        rtf = self.engine.config["sim.realtime_factor"]
+        if rtf <= 0 or self.paused:
+            return 0.0
+        due = self._anchor_wall + (self.engine.step_index - self._anchor_step) * self.engine.dt / rtf
+        return max(0.0, time.monotonic() - due)
+
+    def _publish_diagnostics(self, now: int, tip: float, send: bool = True) -> None:
+        """``/diagnostics`` (``ftrm_ros.ros.diagnostics``): the modes' margins and the loop's health."""
+        eng = self.engine
+        prefix = self.get_fully_qualified_name()
+        large = is_large_deflection(tip, eng.modal.beam.length)
+        reasons = self.health.update(diagnostics.Sample(
+            lag_s=self._lag_s(), paused=self.paused, lost_real_time_s=self.lost_real_time_s,
+            dropped_publications=self.outbox.dropped, failed_publications=self.outbox.errors,
+            large_deflection=large, last_error=str(self.outbox.last_error)))
+        rec = self.recorder
+        values = {"achieved_realtime_factor": f"{self.achieved_realtime_factor():.4f}",
+                  "step_overruns": str(self.overruns), "lost_real_time [s]": f"{self.lost_real_time_s:.3f}",
+                  "simulation_time [s]": f"{now * 1e-9:.3f}", "paused": str(self.paused).lower(),
+                  "tip_deflection_over_length": f"{abs(tip) / eng.modal.beam.length:.4f}",
+                  "large_deflection": str(large).lower(), "rejected_inputs": str(self.rejected_inputs),
+                  "dropped_inputs": str(self.dropped_inputs),
+                  "publishing_diverted": str(self.diverted),
+                  "dropped_publications": str(self.outbox.dropped),
+                  "failed_publications": str(self.outbox.errors),
+                  "recording": str(rec.path) if rec else "off"}
+        if rec is not None:
+            values.update({"recorded_messages": str(rec.messages_written), "dropped_messages": str(rec.messages_dropped),
+                           "recording_error": str(rec.error) if rec.error else ""})
+        statuses = diagnostics.mode_statuses(prefix, eng.margins, eng.config["stability.tolerance"])
+        statuses.append(diagnostics.simulator_status(prefix, reasons, self.paused, values))
+        self._publish(self.pub_diagnostics, self.topics["diagnostics"], diagnostics.array(now, statuses), now, send)
