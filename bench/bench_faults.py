@@ -8,7 +8,8 @@ discovery, watched by a probe in this process (``ftrm_ros.testing.Probe``):
 
 ``sigkill``
     Recording at 1 kHz; SIGKILL at 2.7 s of simulation. Target: the readable file lacks at most
-    the last 1.5 s of what the probe saw published (the recorder flushes every second).
+    the last 0.5 s of what the probe saw published (the recorder flushes every
+    ``record.flush_period``, 0.2 s; negative: the file holds more than the probe had seen).
 ``unwritable``
     Recording; the file's size limit is lowered under the running node (prlimit, EFBIG). Target:
     over the two diagnostics after the error the loop runs at >= 80 % of real time.
@@ -158,7 +159,7 @@ def sigkill(work: Path):
         missed.append("no tip deflection readable in the killed file")
         return {"ending": str(ending)}, missed
     lost = (last_seen - max(tips)) * 1e-9
-    at_most(lost, 1.5, "seconds lost at the end of the file", missed)
+    at_most(lost, 0.5, "seconds lost at the end of the file", missed)
     return {"readable_messages": len(messages), "last_seen_s": last_seen * 1e-9, "lost_s": round(lost, 3)}, missed
 
 

@@ -45,6 +45,7 @@
       spin_before_deadline: 0.0 # [s] busy-wait before each publish deadline, 0 = sleep
     record:
       path: ""               # MCAP file or folder; empty = off
+      flush_period: 0.2      # [s] chunks written at least this often (what a SIGKILL can lose)
     replay:
       input: ""              # MCAP file to re-simulate and check bit for bit; empty = off
     viz:

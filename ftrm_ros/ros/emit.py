@@ -69,12 +69,19 @@ class FrameSinks:
                 else:
                     self._publish_rare(item, frame, j, int(now[j]))
 
+    def _takes(self, pub) -> bool:
+        """Whether anyone takes ``pub``'s messages now: the recording, real-time publishing (every
+        topic, always), a matched DDS subscriber or a Foxglove client."""
+        return (self.recorder is not None or self._realtime or pub.get_subscription_count() > 0
+                or (self.viz is not None and self.viz.has_subscribers(pub.topic_name)))
+
     def _rare_steps(self, now: np.ndarray) -> list[tuple[int, str]]:
-        """(step in the frame, kind) of the markers, margins and diagnostics due in a block, in
-        step order and, at one step, in that order."""
-        due = [(int(j), rank, kind) for rank, (kind, rate) in enumerate(
-            (("marker", MARKER_RATE_HZ), ("margins", MARGINS_RATE_HZ), ("diagnostics", DIAGNOSTICS_RATE_HZ)))
-            for j in np.flatnonzero(now % int(round(1e9 / rate)) < self._dt_ns)]
+        """(step in the frame, kind) of the markers, margins and diagnostics due in a block that
+        anyone takes (``_takes``), in step order and, at one step, in that order."""
+        kinds = (("marker", self.pub_marker, MARKER_RATE_HZ), ("margins", self.pub_margins, MARGINS_RATE_HZ),
+                 ("diagnostics", self.pub_diagnostics, DIAGNOSTICS_RATE_HZ))
+        due = [(int(j), rank, kind) for rank, (kind, pub, rate) in enumerate(kinds) if self._takes(pub)
+               for j in np.flatnonzero(now % int(round(1e9 / rate)) < self._dt_ns)]
         return [(j, kind) for j, _, kind in sorted(due)]
 
     def _wait_for_recorder(self, count: int) -> None:
@@ -90,11 +97,11 @@ class FrameSinks:
             self._stop.wait(0.001)
 
     def _publish_rare(self, kind: str, frame: Frame, j: int, now: int) -> None:
+        """Build and hand out one marker, margins or diagnostics message due at row ``j`` (taken:
+        ``_rare_steps``; as fast as possible with nobody listening the latched margins still stay
+        current: they are published whenever they change, ``_apply_boundary``)."""
         pub = {"marker": self.pub_marker, "margins": self.pub_margins, "diagnostics": self.pub_diagnostics}[kind]
         send = self._realtime or pub.get_subscription_count() > 0
-        if not send and self.recorder is None and not (self.viz is not None and self.viz.has_subscribers(pub.topic_name)):
-            return  # as fast as possible with nobody listening (latched margins stay current: they
-            # are published whenever they change, ``_apply_boundary``)
         if kind == "marker":
             self._publish_marker(now, frame.eta[j], float(frame.stage_position[j]), send)
         elif kind == "margins":
@@ -160,11 +167,7 @@ class FrameSinks:
         """(publisher, topic, row indices into ``frame``, CDR rows) of the high-rate topics due in
         ``frame`` (stamped ``now`` [ns]) that anyone takes: the recording, real-time publishing,
         or a matched subscriber. Published and recorded as the same bytes."""
-        rec, realtime_, viz = self.recorder, self._realtime, self.viz
-
-        def wanted(pub) -> bool:
-            return (rec is not None or realtime_ or pub.get_subscription_count() > 0
-                    or (viz is not None and viz.has_subscribers(pub.topic_name)))
+        wanted = self._takes
         out = []
         rows = np.flatnonzero(frame.steps % every == 0)
         if rows.size and any(wanted(pub) for pub in (self.pub_deflection, self.pub_position, self.pub_joints,

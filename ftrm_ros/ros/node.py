@@ -254,7 +254,8 @@ class SimNode(FrameSinks, Node):
     def _default_recorder(self, path: str):
         from ftrm_ros.bag.writer import McapRecorder
         return McapRecorder(path, on_error=lambda err: self.get_logger().error(f"recording stopped: {err}"),
-                            custom_data={"ftrm_ros.ros.node": NODE_NAME})
+                            custom_data={"ftrm_ros.ros.node": NODE_NAME},
+                            flush_period_s=self.engine.config["record.flush_period"])
 
     def _register_recording(self) -> None:
         rec = self.recorder

@@ -122,6 +122,8 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("viz.foxglove_port", 0, "Port of a live Foxglove WebSocket server (foxglove-sdk) on 127.0.0.1; "
               "0 = off", "", 0, 65535, applies="start"),
     ParamSpec("record.path", "", "MCAP file or folder to record to; empty = off", applies="start"),
+    ParamSpec("record.flush_period", 0.2, "The recording is written (as chunks) at least this often, so a "
+              "crash or SIGKILL loses at most about this much", "s", 0.01, 10.0, applies="start"),
     ParamSpec("replay.input", "", "MCAP file of an earlier run to re-simulate (parameters and inputs from it)",
               applies="start"),
 )
