@@ -662,6 +662,58 @@ class FloodResult:
             "node_summary": self.node_stdout.strip().splitlines()[-6:]}
 
 
+def _flood_sim_command(executor: str, record_dir: Path | None) -> list[str]:
+    """The ``sim`` command line of the flood: setpoint profile, no disturbance, 1 kHz physics and
+    publishing in real time, recording into ``record_dir`` when given."""
+    cmd = [sim_executable(), "--executor", executor, "--ros-args", "-p", "motion.profile:=setpoint",
+           "-p", "disturbance.amplitude:=0.0", "-p", "sim.dt:=0.001", "-p", "sim.publish_rate:=1000.0",
+           "-p", "sim.realtime_factor:=1.0"]
+    if record_dir is not None:
+        cmd += ["-p", f"record.path:={Path(record_dir)}/"]
+    return cmd
+
+
+def _timed_window(probe: Probe, rss: RssSampler, seconds: float) -> dict:
+    """``window_stats`` over a window of fixed wall length ``seconds`` starting now (a
+    measurement, not a wait for an event)."""
+    t0 = time.monotonic()
+    time.sleep(seconds)  # a measurement window of fixed length, not a wait for an event
+    return window_stats(probe, rss, t0, time.monotonic())
+
+
+def _publisher_flood(result: FloodResult, probe: Probe, rss: RssSampler, pubs: list[subprocess.Popen],
+                     env: dict, domain_id: int, publishers: int, rate: float, seconds: float,
+                     bad_fraction: float, publisher_nice: int, startup_timeout: float) -> None:
+    """Run ``publishers`` flood-publisher processes (appended to ``pubs``, which the caller
+    ends) and wait for them; fill ``result.publishers``, ``result.flood`` (the window from the
+    last start to the first end) and ``result.rss_growth_flood_mb``."""
+    pub_cmd = [sys.executable, "-m", "ftrm_ros.testing", "flood-publisher", "--domain", str(domain_id),
+               "--rate", str(rate), "--seconds", str(seconds), "--bad-fraction", str(bad_fraction),
+               "--nice", str(publisher_nice)]
+    pubs.extend([spawn(pub_cmd, env, stdout=subprocess.PIPE, text=True) for _ in range(publishers)])
+    readers = [LineReader(p.stdout) for p in pubs]
+    starts = [r.wait_for_json("started", startup_timeout)["started"] for r in readers]
+    t1 = max(starts)
+    reports = [r.wait_for_json("sent", seconds + startup_timeout) for r in readers]
+    t2 = min(s + r.get("seconds", seconds) for s, r in zip(starts, reports))
+    for p in pubs:
+        p.wait(timeout=30)
+    result.publishers = reports
+    result.flood = window_stats(probe, rss, t1, t2)
+    rss_values = rss.between(t1 - 0.5, t2 + 0.5)
+    if rss_values:
+        result.rss_growth_flood_mb = rss_values[-1] - rss_values[0]
+
+
+def _flood_outputs(result: FloodResult, out_path: Path, err_path: Path, record_dir: Path | None) -> None:
+    """Fill ``result`` with the node's stdout and stderr and the newest recording in
+    ``record_dir`` (None when there is none)."""
+    result.node_stdout, result.node_stderr = out_path.read_text(), err_path.read_text()
+    if record_dir is not None:
+        files = sorted(Path(record_dir).glob("*.mcap"))
+        result.recording = str(files[-1]) if files else None
+
+
 def run_flood(domain_id: int, seconds: float = 20.0, rate: float = 10_000.0, publishers: int = 2,
               baseline: float = 5.0, after: float = 3.0, bad_fraction: float = 0.01,
               record_dir: Path | None = None, huge_trajectory: int = 0, work_dir: Path | None = None,
@@ -678,11 +730,7 @@ def run_flood(domain_id: int, seconds: float = 20.0, rate: float = 10_000.0, pub
     """
     work = Path(work_dir or tempfile.mkdtemp(prefix="ftrm_flood_"))
     env = child_env(domain_id)
-    cmd = [sim_executable(), "--executor", executor, "--ros-args", "-p", "motion.profile:=setpoint",
-           "-p", "disturbance.amplitude:=0.0", "-p", "sim.dt:=0.001", "-p", "sim.publish_rate:=1000.0",
-           "-p", "sim.realtime_factor:=1.0"]
-    if record_dir is not None:
-        cmd += ["-p", f"record.path:={Path(record_dir)}/"]
+    cmd = _flood_sim_command(executor, record_dir)
     result = FloodResult()
     out_path, err_path = work / "sim.stdout", work / "sim.stderr"
     probe = rss = None
@@ -697,29 +745,11 @@ def run_flood(domain_id: int, seconds: float = 20.0, rate: float = 10_000.0, pub
                        alive)
         # Warm-up: past the node's start-up catch-up, until its first diagnostics are out.
         probe.wait_for(lambda: len(probe.diagnostics) >= 2, startup_timeout, "two diagnostics", alive)
-        t0 = time.monotonic()
-        time.sleep(baseline)  # a measurement window of fixed length, not a wait for an event
-        result.baseline = window_stats(probe, rss, t0, time.monotonic())
+        result.baseline = _timed_window(probe, rss, baseline)
         if publishers > 0:
-            pub_cmd = [sys.executable, "-m", "ftrm_ros.testing", "flood-publisher", "--domain", str(domain_id),
-                       "--rate", str(rate), "--seconds", str(seconds), "--bad-fraction", str(bad_fraction),
-                       "--nice", str(publisher_nice)]
-            pubs = [spawn(pub_cmd, env, stdout=subprocess.PIPE, text=True) for _ in range(publishers)]
-            readers = [LineReader(p.stdout) for p in pubs]
-            starts = [r.wait_for_json("started", startup_timeout)["started"] for r in readers]
-            t1 = max(starts)
-            reports = [r.wait_for_json("sent", seconds + startup_timeout) for r in readers]
-            t2 = min(s + r.get("seconds", seconds) for s, r in zip(starts, reports))
-            for p in pubs:
-                p.wait(timeout=30)
-            result.publishers = reports
-            result.flood = window_stats(probe, rss, t1, t2)
-            rss_values = rss.between(t1 - 0.5, t2 + 0.5)
-            if rss_values:
-                result.rss_growth_flood_mb = rss_values[-1] - rss_values[0]
-        t3 = time.monotonic()
-        time.sleep(after)  # a measurement window of fixed length
-        result.after = window_stats(probe, rss, t3, time.monotonic())
+            _publisher_flood(result, probe, rss, pubs, env, domain_id, publishers, rate, seconds,
+                             bad_fraction, publisher_nice, startup_timeout)
+        result.after = _timed_window(probe, rss, after)
         if not alive():
             raise NodeDied("the node died during the flood")
         if huge_trajectory:
@@ -738,10 +768,7 @@ def run_flood(domain_id: int, seconds: float = 20.0, rate: float = 10_000.0, pub
             rss.stop()
         if probe is not None:
             probe.close()
-    result.node_stdout, result.node_stderr = out_path.read_text(), err_path.read_text()
-    if record_dir is not None:
-        files = sorted(Path(record_dir).glob("*.mcap"))
-        result.recording = str(files[-1]) if files else None
+    _flood_outputs(result, out_path, err_path, record_dir)
     return result
 
 

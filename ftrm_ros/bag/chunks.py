@@ -382,6 +382,131 @@ def _message_indexes(channels: np.ndarray, log_times: np.ndarray,
     return b"".join(pieces), relative, dict(zip(ids.tolist(), counts.tolist()))
 
 
+@dataclass(frozen=True)
+class _MergedOrder:
+    """The log-time merge of batches concatenated by channel id (see :func:`_merge_order`).
+
+    ``bounds[k]:bounds[k + 1]`` are batch k's rows in the concatenation; ``rank`` maps each
+    concatenated row to its place in merged order; ``offset`` (n + 1 values) is the byte offset
+    of each merged message's record in the uncompressed stream, ``offset[n]`` its total size;
+    ``log_time`` [ns] and ``channel`` are per merged message.
+    """
+
+    n: int
+    bounds: np.ndarray
+    rank: np.ndarray
+    offset: np.ndarray
+    log_time: np.ndarray
+    channel: np.ndarray
+
+
+def _merge_order(by_channel: Sequence[MessageBatch]) -> _MergedOrder:
+    """Merge the non-empty ``by_channel`` batches (sorted by channel id, stable) into log-time
+    order, ties kept in concatenation order (channel id, batch position, row)."""
+    counts = np.array([len(b) for b in by_channel], dtype=np.int64)
+    bounds = np.concatenate(([0], np.cumsum(counts)))
+    log_time = np.concatenate([b.log_time for b in by_channel])
+    order = np.argsort(log_time, kind="stable")
+    n = order.shape[0]
+    sizes = np.concatenate([b.record_sizes() for b in by_channel])[order]
+    offset = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(sizes, out=offset[1:])
+    rank = np.empty(n, dtype=np.int64)
+    rank[order] = np.arange(n, dtype=np.int64)
+    sorted_log_time = log_time[order]
+    sorted_channel = np.repeat(np.array([b.channel_id for b in by_channel], dtype=np.uint16),
+                               counts)[order]
+    return _MergedOrder(n, bounds, rank, offset, sorted_log_time, sorted_channel)
+
+
+def _chunk_cuts(offset: np.ndarray, n: int, chunk_size: int, full_chunks_only: bool) -> list[int]:
+    """Chunk boundaries in merged order, starting at 0: a chunk ends after the message whose
+    record makes it exceed ``chunk_size`` bytes, or at message n (omitted, with
+    ``full_chunks_only``, when the last chunk does not exceed ``chunk_size``)."""
+    cuts = [0]
+    while cuts[-1] < n:
+        a = cuts[-1]
+        b = int(np.searchsorted(offset, offset[a] + chunk_size, side="right"))
+        if b > n:           # the rest does not exceed chunk_size
+            if full_chunks_only:
+                break
+            b = n
+        cuts.append(b)
+    return cuts
+
+
+def _place_records(out: np.ndarray, by_channel: Sequence[MessageBatch], merged: _MergedOrder,
+                   written: int, pause: Callable[[], None] | None) -> tuple[int, dict[int, np.ndarray]]:
+    """Write the Message records of the first ``written`` merged messages into ``out`` at their
+    offsets; return the number of copies made and, by ``id(batch)``, the rows of each batch
+    left for later (those at or after ``written``). ``pause`` is called after each batch."""
+    copies = 0
+    rest_index: dict[int, np.ndarray] = {}
+    for k, batch in enumerate(by_channel):
+        places = merged.rank[merged.bounds[k]:merged.bounds[k + 1]]
+        index = None
+        if written < merged.n:
+            keep = places < written
+            if not keep.all():
+                rest_index[id(batch)] = np.flatnonzero(~keep)
+                if not keep.any():
+                    continue
+                index = np.flatnonzero(keep)
+                places = places[index]
+        targets = merged.offset[places]
+        if targets.shape[0] > 1 and bool((targets[1:] < targets[:-1]).any()):
+            ascending = np.argsort(targets, kind="stable")   # a batch not sorted by log time
+            targets = targets[ascending]
+            index = ascending if index is None else index[ascending]
+        copies += _place_batch(out, batch, targets, index)
+        if pause is not None:
+            pause()
+    return copies, rest_index
+
+
+def _compress_chunks(out: np.ndarray, cuts: list[int], merged: _MergedOrder,
+                     compressor: zstandard.ZstdCompressor,
+                     pause: Callable[[], None] | None) -> list[EncodedChunk]:
+    """One :class:`EncodedChunk` (Chunk record + its MessageIndex records) per pair of
+    consecutive ``cuts`` over the uncompressed records in ``out``; ``pause`` is called after
+    each chunk."""
+    offset, sorted_log_time, sorted_channel = merged.offset, merged.log_time, merged.channel
+    memory = memoryview(out)
+    chunks = []
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        begin, end = int(offset[a]), int(offset[b])
+        raw = memory[begin:end]
+        compressed = compressor.compress(raw)
+        builder = RecordBuilder()
+        Chunk(compression=COMPRESSION, data=compressed,
+              message_start_time=int(sorted_log_time[a]), message_end_time=int(sorted_log_time[b - 1]),
+              uncompressed_crc=zlib.crc32(raw), uncompressed_size=end - begin).write(builder)
+        chunk_record = builder.end()
+        indexes, relative, per_channel = _message_indexes(
+            sorted_channel[a:b], sorted_log_time[a:b], offset[a:b] - begin)
+        chunks.append(EncodedChunk(
+            data=chunk_record + indexes, chunk_length=len(chunk_record),
+            message_index_offsets={cid: len(chunk_record) + rel for cid, rel in relative.items()},
+            message_index_length=len(indexes), message_start_time=int(sorted_log_time[a]),
+            message_end_time=int(sorted_log_time[b - 1]), compressed_size=len(compressed),
+            uncompressed_size=end - begin, message_count=b - a, channel_counts=per_channel))
+        if pause is not None:
+            pause()
+    return chunks
+
+
+def _left_over(present: Sequence[MessageBatch], rest_index: dict[int, np.ndarray]) -> list[MessageBatch]:
+    """The batches' rows not encoded (``rest_index`` by ``id(batch)``), in input order; a batch
+    left out whole is returned as it is."""
+    rest = []
+    if rest_index:
+        for batch in present:                     # input order
+            index = rest_index.get(id(batch))
+            if index is not None:
+                rest.append(batch if index.shape[0] == len(batch) else batch.take(index))
+    return rest
+
+
 def encode_chunks(batches: Sequence[MessageBatch], *, chunk_size: int = DEFAULT_CHUNK_SIZE,
                   compressor: zstandard.ZstdCompressor | None = None,
                   full_chunks_only: bool = False,
@@ -406,85 +531,15 @@ def encode_chunks(batches: Sequence[MessageBatch], *, chunk_size: int = DEFAULT_
         return EncodedMessages([], np.empty(0, dtype=np.uint64), [], 0)
     # concatenation order: by channel id, stable (then batch position, then row)
     by_channel = sorted(present, key=lambda b: b.channel_id)
-    counts = np.array([len(b) for b in by_channel], dtype=np.int64)
-    bounds = np.concatenate(([0], np.cumsum(counts)))
-    log_time = np.concatenate([b.log_time for b in by_channel])
-    order = np.argsort(log_time, kind="stable")
-    n = order.shape[0]
-    sizes = np.concatenate([b.record_sizes() for b in by_channel])[order]
-    offset = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(sizes, out=offset[1:])
-    rank = np.empty(n, dtype=np.int64)
-    rank[order] = np.arange(n, dtype=np.int64)
-    sorted_log_time = log_time[order]
-    sorted_channel = np.repeat(np.array([b.channel_id for b in by_channel], dtype=np.uint16),
-                               counts)[order]
-
-    # chunk boundaries in merged order
-    cuts = [0]
-    while cuts[-1] < n:
-        a = cuts[-1]
-        b = int(np.searchsorted(offset, offset[a] + chunk_size, side="right"))
-        if b > n:           # the rest does not exceed chunk_size
-            if full_chunks_only:
-                break
-            b = n
-        cuts.append(b)
+    merged = _merge_order(by_channel)
+    cuts = _chunk_cuts(merged.offset, merged.n, chunk_size, full_chunks_only)
     written = cuts[-1]
     if written == 0:
         return EncodedMessages([], np.empty(0, dtype=np.uint64), list(present), 0)
-
-    out = np.empty(int(offset[written]), dtype=np.uint8)
-    copies = 0
-    rest_index: dict[int, np.ndarray] = {}
-    for k, batch in enumerate(by_channel):
-        places = rank[bounds[k]:bounds[k + 1]]
-        index = None
-        if written < n:
-            keep = places < written
-            if not keep.all():
-                rest_index[id(batch)] = np.flatnonzero(~keep)
-                if not keep.any():
-                    continue
-                index = np.flatnonzero(keep)
-                places = places[index]
-        targets = offset[places]
-        if targets.shape[0] > 1 and bool((targets[1:] < targets[:-1]).any()):
-            ascending = np.argsort(targets, kind="stable")   # a batch not sorted by log time
-            targets = targets[ascending]
-            index = ascending if index is None else index[ascending]
-        copies += _place_batch(out, batch, targets, index)
-        if pause is not None:
-            pause()
-
-    memory = memoryview(out)
-    chunks = []
-    for a, b in zip(cuts[:-1], cuts[1:]):
-        begin, end = int(offset[a]), int(offset[b])
-        raw = memory[begin:end]
-        compressed = compressor.compress(raw)
-        builder = RecordBuilder()
-        Chunk(compression=COMPRESSION, data=compressed,
-              message_start_time=int(sorted_log_time[a]), message_end_time=int(sorted_log_time[b - 1]),
-              uncompressed_crc=zlib.crc32(raw), uncompressed_size=end - begin).write(builder)
-        chunk_record = builder.end()
-        indexes, relative, per_channel = _message_indexes(
-            sorted_channel[a:b], sorted_log_time[a:b], offset[a:b] - begin)
-        chunks.append(EncodedChunk(
-            data=chunk_record + indexes, chunk_length=len(chunk_record),
-            message_index_offsets={cid: len(chunk_record) + rel for cid, rel in relative.items()},
-            message_index_length=len(indexes), message_start_time=int(sorted_log_time[a]),
-            message_end_time=int(sorted_log_time[b - 1]), compressed_size=len(compressed),
-            uncompressed_size=end - begin, message_count=b - a, channel_counts=per_channel))
-        if pause is not None:
-            pause()
-    rest = []
-    if rest_index:
-        for batch in present:                     # input order
-            index = rest_index.get(id(batch))
-            if index is not None:
-                rest.append(batch if index.shape[0] == len(batch) else batch.take(index))
-    return EncodedMessages(chunks, sorted_log_time[:written], rest, copies)
+    out = np.empty(int(merged.offset[written]), dtype=np.uint8)
+    copies, rest_index = _place_records(out, by_channel, merged, written, pause)
+    chunks = _compress_chunks(out, cuts, merged, compressor, pause)
+    return EncodedMessages(chunks, merged.log_time[:written], _left_over(present, rest_index), copies)
 
 
 # --------------------------------------------------------------------------------------------

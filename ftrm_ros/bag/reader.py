@@ -589,6 +589,65 @@ def message_class(type_name: str) -> type:
 _DEFAULT_DEPTH = 10
 
 
+def _parse_offers(text: str | None) -> tuple[list[dict] | None, str | None]:
+    """The recorded ``offered_qos_profiles`` YAML as a non-empty list of profile dicts (a single
+    dict becomes a list of one), or ``(None, reason)`` when missing or unreadable."""
+    import yaml
+    if not text:
+        return None, "no offered_qos_profiles recorded"
+    try:
+        offers = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        return None, f"unreadable offered_qos_profiles ({type(exc).__name__})"
+    if isinstance(offers, dict):
+        offers = [offers]
+    if not isinstance(offers, list) or not offers or not all(isinstance(o, dict) for o in offers):
+        return None, "offered_qos_profiles is not a list of profiles"
+    return offers, None
+
+
+def _offered_names(offers: list[dict], key: str) -> list[str]:
+    """The value of ``key`` in every offer, as a stripped lower-case string ("" when missing)."""
+    return [str(o.get(key, "")).strip().lower() for o in offers]
+
+
+def _replay_reliability(reliability: list[str]) -> tuple[Any, str | None]:
+    """Reliability to replay with, from the offers' names, and a note when offers were mixed:
+    reliable if all are, best_effort if any is, system_default if all are, else reliable."""
+    from rclpy.qos import QoSReliabilityPolicy
+    if all(r == "reliable" for r in reliability):
+        return QoSReliabilityPolicy.RELIABLE, None
+    if any(r == "best_effort" for r in reliability):
+        note = "mixed reliability offers: replaying best_effort" if len(set(reliability)) > 1 else None
+        return QoSReliabilityPolicy.BEST_EFFORT, note
+    if all(r == "system_default" for r in reliability):
+        return QoSReliabilityPolicy.SYSTEM_DEFAULT, None
+    return QoSReliabilityPolicy.RELIABLE, None
+
+
+def _replay_durability(durability: list[str]) -> tuple[Any, str | None]:
+    """Durability to replay with, from the offers' names, and a note when offers were mixed:
+    transient_local or system_default if all offers are, else volatile."""
+    from rclpy.qos import QoSDurabilityPolicy
+    if all(d == "transient_local" for d in durability):
+        return QoSDurabilityPolicy.TRANSIENT_LOCAL, None
+    if all(d == "system_default" for d in durability):
+        return QoSDurabilityPolicy.SYSTEM_DEFAULT, None
+    note = "mixed durability offers: replaying volatile" if "transient_local" in durability else None
+    return QoSDurabilityPolicy.VOLATILE, note
+
+
+def _replay_depth(offers: list[dict]) -> int:
+    """The largest positive integer ``depth`` of the offers, ``_DEFAULT_DEPTH`` when none."""
+    depths = []
+    for offer in offers:
+        try:
+            depths.append(int(offer.get("depth", 0)))
+        except (TypeError, ValueError):
+            pass
+    return max([d for d in depths if d > 0], default=_DEFAULT_DEPTH)
+
+
 def qos_from_offered_profiles(text: str | None) -> tuple[Any, str | None]:
     """The publisher QoS for replaying a topic from its recorded ``offered_qos_profiles``
     (rosbag2's YAML list of the recorded publishers' profiles); returns ``(QoSProfile, note)``
@@ -600,54 +659,17 @@ def qos_from_offered_profiles(text: str | None) -> tuple[Any, str | None]:
     ``keep_last`` with the largest recorded depth. Default (missing/unreadable metadata):
     reliable, volatile, keep-last 10. Deadline, lifespan and liveliness are not applied.
     """
-    import yaml
     from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
-    default = QoSProfile(depth=_DEFAULT_DEPTH, reliability=QoSReliabilityPolicy.RELIABLE,
-                         durability=QoSDurabilityPolicy.VOLATILE, history=QoSHistoryPolicy.KEEP_LAST)
-    if not text:
-        return default, "no offered_qos_profiles recorded"
-    try:
-        offers = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        return default, f"unreadable offered_qos_profiles ({type(exc).__name__})"
-    if isinstance(offers, dict):
-        offers = [offers]
-    if not isinstance(offers, list) or not offers or not all(isinstance(o, dict) for o in offers):
-        return default, "offered_qos_profiles is not a list of profiles"
-
-    def names(key: str) -> list[str]:
-        return [str(o.get(key, "")).strip().lower() for o in offers]
-
-    note = None
-    reliability = names("reliability")
-    if all(r == "reliable" for r in reliability):
-        rel = QoSReliabilityPolicy.RELIABLE
-    elif any(r == "best_effort" for r in reliability):
-        rel = QoSReliabilityPolicy.BEST_EFFORT
-        if len(set(reliability)) > 1:
-            note = "mixed reliability offers: replaying best_effort"
-    elif all(r == "system_default" for r in reliability):
-        rel = QoSReliabilityPolicy.SYSTEM_DEFAULT
-    else:
-        rel = QoSReliabilityPolicy.RELIABLE
-    durability = names("durability")
-    if all(d == "transient_local" for d in durability):
-        dur = QoSDurabilityPolicy.TRANSIENT_LOCAL
-    elif all(d == "system_default" for d in durability):
-        dur = QoSDurabilityPolicy.SYSTEM_DEFAULT
-    else:
-        dur = QoSDurabilityPolicy.VOLATILE
-        if "transient_local" in durability:
-            note = "mixed durability offers: replaying volatile"
-    history = names("history")
-    depths = []
-    for offer in offers:
-        try:
-            depths.append(int(offer.get("depth", 0)))
-        except (TypeError, ValueError):
-            pass
-    depth = max([d for d in depths if d > 0], default=_DEFAULT_DEPTH)
-    if all(h == "keep_all" for h in history):
+    offers, problem = _parse_offers(text)
+    if offers is None:
+        return QoSProfile(depth=_DEFAULT_DEPTH, reliability=QoSReliabilityPolicy.RELIABLE,
+                          durability=QoSDurabilityPolicy.VOLATILE,
+                          history=QoSHistoryPolicy.KEEP_LAST), problem
+    rel, reliability_note = _replay_reliability(_offered_names(offers, "reliability"))
+    dur, durability_note = _replay_durability(_offered_names(offers, "durability"))
+    note = durability_note if durability_note is not None else reliability_note
+    depth = _replay_depth(offers)
+    if all(h == "keep_all" for h in _offered_names(offers, "history")):
         return QoSProfile(history=QoSHistoryPolicy.KEEP_ALL, depth=depth, reliability=rel,
                           durability=dur), note
     return QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=depth, reliability=rel,

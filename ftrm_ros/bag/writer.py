@@ -913,53 +913,79 @@ class McapRecorder:
         queue = self._queue
         work = 0
         while queue:
-            item = queue.popleft()
-            kind = item[0]
-            target = self._open if self._depth else self._staged
-            if kind is _ROWS:
-                _, state, rows, times, publish_time, first = item
-                count = rows.shape[0]
-                self._taken += count
-                self._held += count
-                sequence = (np.arange(first, first + count, dtype=np.int64) & _SEQUENCE_MASK).astype(np.uint32)
-                target.add_batch(MessageBatch.trusted(state.channel_id, rows, times,
-                                                      np.full(count, publish_time, dtype=np.uint64), sequence))
-                work += 1
-            elif kind is _OPEN:
-                self._depth += 1
-            elif kind is _CLOSE:
-                if self._depth:
-                    self._depth -= 1
-                if not self._depth and self._open.parts:
-                    self._staged.extend(self._open)
-                    self._open = _Staging()
-            elif kind is _REGISTER:
-                self._taken += 1
-                self._register(item[1])
-            elif kind is _METADATA:
-                self._taken += 1
-                self._write_staged(full_chunks_only=False)  # in order with the messages before it
-                self._writer.add_metadata(item[1], item[2])
-                self._sink.commit()
-            else:
-                state, msg, log_time, publish_time, sequence = item
-                self._taken += 1
-                self._held += 1
-                if type(msg) is bytes:
-                    data = msg
-                    work += 1
-                else:
-                    data = serialize_message(msg)
-                    work += self._SERIALISE_COST
-                target.add_single(state.channel_id, data, log_time, publish_time, sequence)
+            work += self._take(queue.popleft())
             if self._staged.bytes > self._writer.chunk_size:
                 self._write_staged(full_chunks_only=True)
             if work >= self._SLICE_COST:
                 work = 0
-                if time.monotonic() >= self._next_flush:
-                    self._flush()  # keep the crash-loss bound under sustained load
-                if not self._stop.is_set() and self.messages_queued <= self._wake_threshold:
-                    time.sleep(self._SLICE_PAUSE_S)
+                self._end_slice()
+
+    def _end_slice(self) -> None:
+        """After a slice of ``_SLICE_COST`` work in :meth:`_drain`: flush when the flush period is
+        over (the crash-loss bound under sustained load), then pause ``_SLICE_PAUSE_S`` unless
+        stopping or the queue is above the wake threshold (catching up)."""
+        if time.monotonic() >= self._next_flush:
+            self._flush()  # keep the crash-loss bound under sustained load
+        if not self._stop.is_set() and self.messages_queued <= self._wake_threshold:
+            time.sleep(self._SLICE_PAUSE_S)
+
+    def _take(self, item: tuple) -> int:
+        """Apply one queue item (writer thread only) and return its work in ``_drain``'s units:
+        rows go to the staging batches (the open group's while an ``_OPEN`` group is open, else
+        the staged ones); ``_OPEN``/``_CLOSE`` nest groups, the outermost close moving the group to
+        the staged batches; ``_REGISTER`` adds a channel; ``_METADATA`` writes what is staged, then
+        the record; anything else is one message (bytes, or an object serialised here)."""
+        kind = item[0]
+        if kind is _ROWS:
+            return self._take_rows(item)
+        if kind is _OPEN:
+            self._depth += 1
+        elif kind is _CLOSE:
+            if self._depth:
+                self._depth -= 1
+            if not self._depth and self._open.parts:
+                self._staged.extend(self._open)
+                self._open = _Staging()
+        elif kind is _REGISTER:
+            self._taken += 1
+            self._register(item[1])
+        elif kind is _METADATA:
+            self._taken += 1
+            self._write_staged(full_chunks_only=False)  # in order with the messages before it
+            self._writer.add_metadata(item[1], item[2])
+            self._sink.commit()
+        else:
+            return self._take_message(item)
+        return 0
+
+    def _take_rows(self, item: tuple) -> int:
+        """Stage a ``_ROWS`` item (CDR rows of one channel, consecutive sequence numbers from
+        ``first``, wrapped to 32 bits) as one trusted batch; work 1."""
+        target = self._open if self._depth else self._staged
+        _, state, rows, times, publish_time, first = item
+        count = rows.shape[0]
+        self._taken += count
+        self._held += count
+        sequence = (np.arange(first, first + count, dtype=np.int64) & _SEQUENCE_MASK).astype(np.uint32)
+        target.add_batch(MessageBatch.trusted(state.channel_id, rows, times,
+                                              np.full(count, publish_time, dtype=np.uint64), sequence))
+        return 1
+
+    def _take_message(self, item: tuple) -> int:
+        """Stage one message item (state, msg, log_time, publish_time, sequence): bytes as they
+        are (work 1), a message object serialised (work ``_SERIALISE_COST``)."""
+        target = self._open if self._depth else self._staged
+        state, msg, log_time, publish_time, sequence = item
+        self._taken += 1
+        self._held += 1
+        if type(msg) is bytes:
+            data = msg
+            work = 1
+        else:
+            data = serialize_message(msg)
+            work = self._SERIALISE_COST
+        target.add_single(state.channel_id, data, log_time, publish_time, sequence)
+        return work
 
     def _register(self, state: _Topic) -> None:
         schema_id = self._schema_ids.get(state.type_name)

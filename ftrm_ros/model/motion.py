@@ -212,6 +212,72 @@ def _freeze(x: list[float] | np.ndarray, dtype: Any = np.float64) -> np.ndarray:
     return a
 
 
+def _half_states(half: list[tuple[float, float, float]],
+                 peak_velocity: float) -> tuple[list[float], list[float], list[float]]:
+    """Local start time, position d and velocity v at the start of each half segment, from rest.
+
+    ``half`` holds non-empty constant-jerk segments (duration τ, s̈ at start a0, jerk j); over
+    one, d grows by τ (v + τ (a0/2 + τ j/6)) and v by τ (a0 + τ j/2). The velocity at the start
+    of the cruise segment (a0 = j = 0) is set to ``peak_velocity`` exactly. Three lists of
+    ``len(half)`` values (times relative to the move's start [s], [m], [m/s]).
+    """
+    local = [0.0]
+    d_k, v_k = [0.0], [0.0]
+    for i, (dur, a0, jerk) in enumerate(half):
+        if i + 1 < len(half):
+            local.append(local[-1] + dur)
+            d_k.append(d_k[-1] + dur * (v_k[-1] + dur * (a0 / 2.0 + dur * jerk / 6.0)))
+            nxt_v = v_k[-1] + dur * (a0 + dur * jerk / 2.0)
+            # the cruise segment (a = j = 0) runs at the peak velocity exactly
+            nxt = half[i + 1]
+            v_k.append(peak_velocity if nxt[1] == 0.0 and nxt[2] == 0.0 else nxt_v)
+    return local, d_k, v_k
+
+
+def _segment_table(t0: float, t_mid: float, t_end: float, local: list[float],
+                   dur_k: list[float]) -> tuple[list[float], list[float], list[int], list[bool]]:
+    """The whole move's segment table in absolute time [s]: forward half segments 0..n−1, then
+    the mirrored ones n−1..0.
+
+    Returns (lo, anchor, idx, mirror): each segment's start time, the time its local clock is
+    measured from (its start, or for a mirrored segment the time t_end − local_k it runs back
+    to), the index of its half segment, and whether it is mirrored. ``t_mid`` = t0 + T/2.
+    """
+    n = len(dur_k)
+    lo, anchor, idx, mirror = [], [], [], []
+    for k in range(n):
+        lo.append(t0 + local[k])
+        anchor.append(t0 + local[k])
+        idx.append(k)
+        mirror.append(False)
+    for k in reversed(range(n)):
+        lo.append(t_mid if k == n - 1 else t_end - (local[k] + dur_k[k]))
+        anchor.append(t_end - local[k])
+        idx.append(k)
+        mirror.append(True)
+    return lo, anchor, idx, mirror
+
+
+def _move_breakpoints(lo: list[float], t_end: float, idx: list[int], mirror: list[bool],
+                      a_k: list[float], j_k: list[float], dur_k: list[float],
+                      tol: float) -> list[float]:
+    """The knots [s] of the segment table where s̈ jumps (by more than ``tol`` [m/s²]) or its
+    slope changes, judged from the segment data with the holds before and after the move.
+
+    Mirrored segment k runs s̈ = −(a_k + j_k (anchor − t)): from −(a_k + j_k dur_k) to −a_k
+    with slope +j_k (times the direction sign, common to all segments). Knot i (the segment
+    starts ``lo`` and then ``t_end``) joins segment i − 1 and segment i. Unsorted, may repeat.
+    """
+    segs = [(0.0, 0.0, 0.0)]                     # (s̈ at begin, s̈ at end, slope)
+    for k, m in zip(idx, mirror):
+        a_far = a_k[k] + j_k[k] * dur_k[k]
+        segs.append((-a_far, -a_k[k], j_k[k]) if m else (a_k[k], a_far, j_k[k]))
+    segs.append((0.0, 0.0, 0.0))
+    knots = lo + [t_end]                         # knot i joins segs[i] and segs[i + 1]
+    return [knots[i] for i in range(len(knots))
+            if abs(segs[i][1] - segs[i + 1][0]) > tol or segs[i][2] != segs[i + 1][2]]
+
+
 class _PointToPoint:
     """Shared machinery of the rest-to-rest moves.
 
@@ -229,7 +295,14 @@ class _PointToPoint:
 
     def _build(self, half: list[tuple[float, float, float]], peak_velocity: float,
                peak_acceleration: float) -> None:
-        """Tabulate the whole move in absolute time from its first half."""
+        """Tabulate the whole move in absolute time from its first half.
+
+        ``half``: the first half's constant-jerk segments (duration [s], s̈ at its start [m/s²],
+        jerk [m/s³]); empty ones are dropped. Sets the derived attributes (``_sign``,
+        ``_duration``, ``_t_end``, the peaks, the per-segment tables ``_lo``, ``_anchor``,
+        ``_mirror``, ``_d``, ``_v``, ``_a``, ``_j`` and ``_breakpoints``). A move longer than
+        ``DURATION_MAX`` raises :class:`ParameterError` (``motion.duration``).
+        """
         half = [s for s in half if s[0] > 0.0]          # drop empty segments
         th = sum(s[0] for s in half)                    # half duration
         duration = 2.0 * th
@@ -238,49 +311,15 @@ class _PointToPoint:
                 "motion.duration", duration,
                 f"a move must take <= {DURATION_MAX:g} s: raise motion.v_max, motion.a_max or "
                 "motion.j_max")
-        # states (d, v, a, j) at the start of each half segment, from rest
-        local = [0.0]
-        d_k, v_k = [0.0], [0.0]
-        for i, (dur, a0, jerk) in enumerate(half):
-            if i + 1 < len(half):
-                local.append(local[-1] + dur)
-                d_k.append(d_k[-1] + dur * (v_k[-1] + dur * (a0 / 2.0 + dur * jerk / 6.0)))
-                nxt_v = v_k[-1] + dur * (a0 + dur * jerk / 2.0)
-                # the cruise segment (a = j = 0) runs at the peak velocity exactly
-                nxt = half[i + 1]
-                v_k.append(peak_velocity if nxt[1] == 0.0 and nxt[2] == 0.0 else nxt_v)
+        local, d_k, v_k = _half_states(half, peak_velocity)
         a_k = [s[1] for s in half]
         j_k = [s[2] for s in half]
         dur_k = [s[0] for s in half]
-        n = len(half)
         t0 = self.t_start
-        t_mid = t0 + th
         t_end = t0 + duration
-        # full table: forward segments 0..n-1, then mirrored segments n-1..0
-        lo, anchor, idx, mirror = [], [], [], []
-        for k in range(n):
-            lo.append(t0 + local[k])
-            anchor.append(t0 + local[k])
-            idx.append(k)
-            mirror.append(False)
-        for k in reversed(range(n)):
-            lo.append(t_mid if k == n - 1 else t_end - (local[k] + dur_k[k]))
-            anchor.append(t_end - local[k])
-            idx.append(k)
-            mirror.append(True)
-        # breakpoints: the knots where s̈ jumps or its slope changes, judged from the segment
-        # data in absolute time (value at both ends, slope), with the holds before and after.
-        # Mirrored segment k runs s̈ = −(a_k + j_k (anchor − t)): from −(a_k + j_k dur_k) to
-        # −a_k with slope +j_k (times the direction sign, common to all segments).
-        segs = [(0.0, 0.0, 0.0)]                     # (s̈ at begin, s̈ at end, slope)
-        for k, m in zip(idx, mirror):
-            a_far = a_k[k] + j_k[k] * dur_k[k]
-            segs.append((-a_far, -a_k[k], j_k[k]) if m else (a_k[k], a_far, j_k[k]))
-        segs.append((0.0, 0.0, 0.0))
-        knots = lo + [t_end]                         # knot i joins segs[i] and segs[i + 1]
-        tol = 1e-9 * peak_acceleration
-        bps = [knots[i] for i in range(len(knots))
-               if abs(segs[i][1] - segs[i + 1][0]) > tol or segs[i][2] != segs[i + 1][2]]
+        lo, anchor, idx, mirror = _segment_table(t0, t0 + th, t_end, local, dur_k)
+        bps = _move_breakpoints(lo, t_end, idx, mirror, a_k, j_k, dur_k,
+                                1e-9 * peak_acceleration)
         sets = object.__setattr__
         sets(self, "_sign", 1.0 if self.target >= self.start else -1.0)
         sets(self, "_duration", duration)

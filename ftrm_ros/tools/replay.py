@@ -691,10 +691,9 @@ def _fmt_t(ns: int | None) -> str:
 # The node's controls (services, parameters) and the progress line
 # --------------------------------------------------------------------------------------------
 
-def create_controls(node, control: PlayerControl) -> None:
-    """rosbag2's player services on ``node`` with std_srvs types, ``rate`` and ``seek`` as
-    parameters (docs/replay.md has the table of equivalents)."""
-    from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+def _create_player_services(node, control: PlayerControl) -> None:
+    """``~/pause``, ``~/resume``, ``~/toggle_paused`` (std_srvs/Empty) and ``~/is_paused``,
+    ``~/play_next`` (std_srvs/Trigger) on ``node``, acting on ``control``."""
     from std_srvs.srv import Empty, Trigger
 
     def empty(action):
@@ -717,41 +716,53 @@ def create_controls(node, control: PlayerControl) -> None:
     node.create_service(Empty, "~/toggle_paused", empty(control.toggle_paused))
     node.create_service(Trigger, "~/is_paused", is_paused)
     node.create_service(Trigger, "~/play_next", play_next)
+
+
+def _apply_player_parameters(control: PlayerControl, parameters):
+    """The on-set-parameters callback of ``rate`` and ``seek``: reject the whole set (with the
+    reason) if any value is bad, else apply them in order, each noted on stderr."""
+    from rcl_interfaces.msg import SetParametersResult
+    actions = []
+    for parameter in parameters:
+        if parameter.name == "rate":
+            actions.append(("rate", parameter.value))
+            why = _check_rate(control, parameter.value)
+        elif parameter.name == "seek":
+            actions.append(("seek", parameter.value))
+            why = _check_seek(control, parameter.value)
+        else:
+            why = None
+        if why:
+            return SetParametersResult(successful=False, reason=why)
+    for name, value in actions:
+        if name == "rate":
+            control.set_rate(value)
+            _note(f"rate {float(value):g} from bag time {_fmt_t(control.snapshot()[1])}")
+        else:
+            control.seek(value)
+            _note(f"seek to log time {float(value):.3f} s")
+    return SetParametersResult(successful=True)
+
+
+def _parameters_as_double(parameters):
+    """``ros2 param set /ftrm_replay rate 2`` sends an integer: taken as 2.0."""
+    from rclpy.parameter import Parameter
+    return [Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            if p.name in ("rate", "seek") and p.type_ == Parameter.Type.INTEGER else p for p in parameters]
+
+
+def create_controls(node, control: PlayerControl) -> None:
+    """rosbag2's player services on ``node`` with std_srvs types, ``rate`` and ``seek`` as
+    parameters (docs/replay.md has the table of equivalents)."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    _create_player_services(node, control)
     node.declare_parameter("rate", float(control.rate), ParameterDescriptor(
         description="playback rate (> 0), as rosbag2's ~/set_rate and ~/get_rate"))
     node.declare_parameter("seek", float((control.start_ns or 0) * 1e-9), ParameterDescriptor(
         description="set to T [s of recorded time] to seek there, as rosbag2's ~/seek"))
-
-    def on_set(parameters):
-        actions = []
-        for parameter in parameters:
-            if parameter.name == "rate":
-                actions.append(("rate", parameter.value))
-                why = _check_rate(control, parameter.value)
-            elif parameter.name == "seek":
-                actions.append(("seek", parameter.value))
-                why = _check_seek(control, parameter.value)
-            else:
-                why = None
-            if why:
-                return SetParametersResult(successful=False, reason=why)
-        for name, value in actions:
-            if name == "rate":
-                control.set_rate(value)
-                _note(f"rate {float(value):g} from bag time {_fmt_t(control.snapshot()[1])}")
-            else:
-                control.seek(value)
-                _note(f"seek to log time {float(value):.3f} s")
-        return SetParametersResult(successful=True)
-
-    def as_double(parameters):
-        """``ros2 param set /ftrm_replay rate 2`` sends an integer: taken as 2.0."""
-        from rclpy.parameter import Parameter
-        return [Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
-                if p.name in ("rate", "seek") and p.type_ == Parameter.Type.INTEGER else p for p in parameters]
-
-    node.add_pre_set_parameters_callback(as_double)
-    node.add_on_set_parameters_callback(on_set)
+    node.add_pre_set_parameters_callback(_parameters_as_double)
+    node.add_on_set_parameters_callback(lambda parameters: _apply_player_parameters(control, parameters))
 
 
 def _check_rate(control: PlayerControl, value) -> str | None:

@@ -238,36 +238,93 @@ def _ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def analyse(path: str | os.PathLike[str], settle_s: float = DEFAULT_SETTLE_S) -> RunReport:
-    """Read ``path`` once and compute everything the report shows. Raises RecordingFileError /
-    ReportError (one-line messages)."""
-    rec = McapRecording(path)
-    rec.require_ros2()
+def _first(values) -> float:
+    """The first element of a sequence as a float, NaN for an empty one."""
+    return float(values[0]) if len(values) else math.nan
+
+
+def _diagnostics_omega(msg) -> dict[int, float]:
+    """ω_n [rad/s] by mode number from a diagnostic_msgs/DiagnosticArray: the ``omega_n
+    [rad/s]`` value of every status named ``...: mode N`` (unparsable ones skipped)."""
+    found = {}
+    for status in msg.status:
+        name = str(status.name)
+        if ": mode " in name:
+            for kv in status.values:
+                if kv.key == "omega_n [rad/s]":
+                    try:
+                        found[int(name.rsplit(" ", 1)[1])] = float(kv.value)
+                    except ValueError:
+                        pass
+    return found
+
+
+@dataclass
+class _Scan:
+    """What one pass over a recording's messages collected (see :func:`_scan`): per-topic
+    counts and sequence numbers, log-time range [ns], the series by header stamp [ns], margins
+    by log time [s], the last /diagnostics ω_n, parameter events and resets."""
+
+    counts: dict[str, int] = field(default_factory=dict)
+    first_sequence: dict[str, int] = field(default_factory=dict)
+    last_sequence: dict[str, int] = field(default_factory=dict)
+    deflection: dict[int, float] = field(default_factory=dict)
+    position: dict[int, float] = field(default_factory=dict)
+    joints: dict[int, tuple[float, float, float]] = field(default_factory=dict)
+    margins_t: list[float] = field(default_factory=list)
+    margins: list[list[float]] = field(default_factory=list)
+    diag_omega: dict[int, float] = field(default_factory=dict)
+    param_events: list[tuple[int, Any]] = field(default_factory=list)
+    resets: list[float] = field(default_factory=list)
+    first_log: int | None = None
+    last_log: int | None = None
+    undecodable: dict[str, str] = field(default_factory=dict)
+
+    def count(self, topic: str, message) -> None:
+        """Book one message of ``topic``: its count, sequence number (if set) and log time."""
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        if message.sequence:
+            self.first_sequence.setdefault(topic, message.sequence)
+            self.last_sequence[topic] = message.sequence
+        log_time = message.log_time
+        self.first_log = log_time if self.first_log is None else min(self.first_log, log_time)
+        self.last_log = log_time if self.last_log is None else max(self.last_log, log_time)
+
+    def take(self, role: str, msg, log_time: int) -> None:
+        """Keep what the report needs of the decoded message ``msg`` of topic role ``role``
+        (``ftrm_ros.ros.topics``), logged at ``log_time`` [ns]; other roles are ignored."""
+        if role == "deflection":
+            self.deflection[_ns(msg.header.stamp)] = float(msg.vector.y)
+        elif role == "position":
+            self.position[_ns(msg.header.stamp)] = float(msg.point.y)
+        elif role == "joints":
+            self.joints[_ns(msg.header.stamp)] = (_first(msg.position), _first(msg.velocity),
+                                                  _first(msg.effort))
+        elif role == "margins":
+            self.margins_t.append(log_time * 1e-9)
+            self.margins.append([float(v) for v in msg.data])
+        elif role == "diagnostics":
+            found = _diagnostics_omega(msg)
+            if found:
+                self.diag_omega = found
+        elif role == "parameters":
+            self.param_events.append((log_time, msg))
+        elif role == "events":
+            if str(msg.data) == "reset":
+                self.resets.append(log_time * 1e-9)
+                self.param_events.append((log_time, "reset"))
+
+
+def _scan(rec: McapRecording) -> _Scan:
+    """Read every readable message of ``rec`` once, in file order (= causal order), damaged
+    chunks skipped. Messages of the node's topics are decoded; one that does not decode is
+    noted per topic in ``undecodable`` (first error) and skipped."""
     decoders = _Decoders(rec)
     roles: dict[int, str | None] = {}
-    counts: dict[str, int] = {}
-    last_sequence: dict[str, int] = {}
-    first_sequence: dict[str, int] = {}
-    deflection: dict[int, float] = {}
-    position: dict[int, float] = {}
-    joints: dict[int, tuple[float, float, float]] = {}
-    margins_t: list[float] = []
-    margins: list[list[float]] = []
-    diag_omega: dict[int, float] = {}
-    param_events: list[tuple[int, Any]] = []
-    resets: list[float] = []
-    first_log = last_log = None
-    undecodable: dict[str, str] = {}
-
+    scan = _Scan()
     for channel, message in rec.messages(log_time_order=False, skip_damaged=True):  # file order = causal order
         topic = channel.topic
-        counts[topic] = counts.get(topic, 0) + 1
-        if message.sequence:
-            first_sequence.setdefault(topic, message.sequence)
-            last_sequence[topic] = message.sequence
-        log_time = message.log_time
-        first_log = log_time if first_log is None else min(first_log, log_time)
-        last_log = log_time if last_log is None else max(last_log, log_time)
+        scan.count(topic, message)
         role = roles.get(channel.id, False)
         if role is False:
             role = roles[channel.id] = _role(rec, channel)
@@ -276,46 +333,25 @@ def analyse(path: str | os.PathLike[str], settle_s: float = DEFAULT_SETTLE_S) ->
         try:
             msg = decoders.decode(channel, message.data)
         except Exception as exc:  # noqa: BLE001 - a bad message must not end the report
-            undecodable.setdefault(topic, f"{type(exc).__name__}: {exc}")
+            scan.undecodable.setdefault(topic, f"{type(exc).__name__}: {exc}")
             continue
-        if role == "deflection":
-            deflection[_ns(msg.header.stamp)] = float(msg.vector.y)
-        elif role == "position":
-            position[_ns(msg.header.stamp)] = float(msg.point.y)
-        elif role == "joints":
-            def first(values):
-                return float(values[0]) if len(values) else math.nan
-            joints[_ns(msg.header.stamp)] = (first(msg.position), first(msg.velocity), first(msg.effort))
-        elif role == "margins":
-            margins_t.append(log_time * 1e-9)
-            margins.append([float(v) for v in msg.data])
-        elif role == "diagnostics":
-            found = {}
-            for status in msg.status:
-                name = str(status.name)
-                if ": mode " in name:
-                    for kv in status.values:
-                        if kv.key == "omega_n [rad/s]":
-                            try:
-                                found[int(name.rsplit(" ", 1)[1])] = float(kv.value)
-                            except ValueError:
-                                pass
-            if found:
-                diag_omega = found
-        elif role == "parameters":
-            param_events.append((log_time, msg))
-        elif role == "events":
-            if str(msg.data) == "reset":
-                resets.append(log_time * 1e-9)
-                param_events.append((log_time, "reset"))
+        scan.take(role, msg, message.log_time)
+    return scan
 
-    if not deflection:
-        where = "in the readable part of this truncated file" if rec.truncated else \
-            (f"in the readable part of this damaged file ({len(rec.damaged)} damaged chunk(s) left out)"
-             if rec.damaged else "in the file")
-        raise ReportError(f"{rec.path}: no tip deflection (geometry_msgs/msg/Vector3Stamped on .../tip/deflection) "
-                          f"{where}; nothing to report")
 
+def _no_deflection_error(rec: McapRecording) -> ReportError:
+    """The error for a recording without a readable tip deflection (names truncation/damage)."""
+    where = "in the readable part of this truncated file" if rec.truncated else \
+        (f"in the readable part of this damaged file ({len(rec.damaged)} damaged chunk(s) left out)"
+         if rec.damaged else "in the file")
+    return ReportError(f"{rec.path}: no tip deflection (geometry_msgs/msg/Vector3Stamped on .../tip/deflection) "
+                       f"{where}; nothing to report")
+
+
+def _series(scan: _Scan) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The sorted union of the high-rate stamps [ns] and the CSV columns on them (NaN where a
+    stream has no sample at a stamp)."""
+    deflection, position, joints = scan.deflection, scan.position, scan.joints
     stamps = np.array(sorted(set(deflection) | set(position) | set(joints)), dtype=np.int64)
     nan = math.nan
     columns = {
@@ -325,18 +361,28 @@ def analyse(path: str | os.PathLike[str], settle_s: float = DEFAULT_SETTLE_S) ->
         "stage_velocity_m_s": np.array([joints.get(s, (nan, nan, nan))[1] for s in stamps]),
         "drive_force_N": np.array([joints.get(s, (nan, nan, nan))[2] for s in stamps]),
     }
+    return stamps, columns
+
+
+def _margin_table(margins_t: list[float], margins: list[list[float]]) -> tuple[np.ndarray, np.ndarray]:
+    """Margin times [s] sorted (stable) and the margins as a (samples, modes) array, NaN-padded
+    to the longest row."""
     order = np.argsort(np.array(margins_t), kind="stable")
     margins_t = [margins_t[i] for i in order]
     margins = [margins[i] for i in order]
     width = max((len(m) for m in margins), default=0)
-    margin_array = np.full((len(margins), width), nan)
+    margin_array = np.full((len(margins), width), math.nan)
     for i, row in enumerate(margins):
         margin_array[i, :len(row)] = row
+    return np.array(margins_t), margin_array
 
-    # Parameters: the metadata record, else the first event's new_parameters; then changes.
+
+def _initial_parameters(rec: McapRecording,
+                        param_events: list[tuple[int, Any]]) -> tuple[dict[str, Any] | None, str]:
+    """The parameters at the start and where they came from: the metadata record, else the
+    first /parameter_events message with new_parameters, else (None, "not recorded")."""
     params = recorded_parameters(rec.metadata)
     source = "the ftrm_ros.sim.parameters metadata record"
-    changes: list[tuple[float, str, Any]] = []
     if params is None:
         for _, event in param_events:
             if event != "reset" and len(event.new_parameters):
@@ -345,6 +391,16 @@ def analyse(path: str | os.PathLike[str], settle_s: float = DEFAULT_SETTLE_S) ->
                 break
     if params is None:
         source = "not recorded"
+    return params, source
+
+
+def _parameter_history(params: dict[str, Any] | None, param_events: list[tuple[int, Any]]
+                       ) -> tuple[dict[str, Any] | None, list[tuple[float, str, Any]], list[float]]:
+    """Replay the parameter changes and resets on ``params``: the final parameters (None when
+    the start is unknown; changes that apply at reset wait for the next reset), every change
+    (t [s], name, value) and the distinct disturbance frequencies ε [rad/s] in effect over the
+    run (with a non-zero amplitude), in order of appearance."""
+    changes: list[tuple[float, str, Any]] = []
     final = dict(params) if params is not None else None
     pending: dict[str, Any] = {}
     epsilons: list[float] = []
@@ -372,7 +428,14 @@ def analyse(path: str | os.PathLike[str], settle_s: float = DEFAULT_SETTLE_S) ->
             else:
                 pending[name] = value
         note_epsilon(final)
+    return final, changes, epsilons
 
+
+def _omegas(params: dict[str, Any] | None, final: dict[str, Any] | None, diag_omega: dict[int, float]
+            ) -> tuple[np.ndarray | None, str, np.ndarray | None, np.ndarray | None]:
+    """(ω_n, its source, the /diagnostics ω_n, ω_n at the start): ω_n [rad/s] computed from the
+    final parameters, else read from /diagnostics; the start's ω_n only when a reset changed
+    the beam or model (else None)."""
     omega = None
     omega_source = "unknown (no parameters, no /diagnostics)"
     diagnostics_omega = np.array([diag_omega[k] for k in sorted(diag_omega)]) if diag_omega else None
@@ -390,7 +453,11 @@ def analyse(path: str | os.PathLike[str], settle_s: float = DEFAULT_SETTLE_S) ->
             initial_omega = None
     if omega is None and diagnostics_omega is not None:
         omega, omega_source = diagnostics_omega, "read from /diagnostics (6 significant digits)"
+    return omega, omega_source, diagnostics_omega, initial_omega
 
+
+def _bag_message_count(rec: McapRecording) -> int | None:
+    """``message_count`` of the rosbag2 serialized metadata, None when absent or unreadable."""
     bag_count = None
     bag = rec.metadata.get("rosbag2", {}).get("serialized_metadata")
     if bag:
@@ -399,23 +466,46 @@ def analyse(path: str | os.PathLike[str], settle_s: float = DEFAULT_SETTLE_S) ->
             bag_count = int(yaml.safe_load(bag).get("message_count"))
         except Exception:  # noqa: BLE001 - informative only
             bag_count = None
+    return bag_count
 
+
+def _recorder_drops(rec: McapRecording, scan: _Scan) -> dict[str, int]:
+    """Messages per topic missing from the sequence numbers (last − first + 1 − read − lost in
+    damaged chunks), only topics with a gap."""
     lost_per_topic: dict[str, int] = {}
     for damaged in rec.damaged.values():
         for topic, times in (damaged.lost or {}).items():
             lost_per_topic[topic] = lost_per_topic.get(topic, 0) + len(times)
-    gaps = {t: last_sequence[t] - first_sequence[t] + 1 - counts[t] - lost_per_topic.get(t, 0)
-            for t in last_sequence}
+    gaps = {t: scan.last_sequence[t] - scan.first_sequence[t] + 1 - scan.counts[t] - lost_per_topic.get(t, 0)
+            for t in scan.last_sequence}
+    return {t: n for t, n in gaps.items() if n > 0}
+
+
+def analyse(path: str | os.PathLike[str], settle_s: float = DEFAULT_SETTLE_S) -> RunReport:
+    """Read ``path`` once and compute everything the report shows. Raises RecordingFileError /
+    ReportError (one-line messages)."""
+    rec = McapRecording(path)
+    rec.require_ros2()
+    scan = _scan(rec)
+    if not scan.deflection:
+        raise _no_deflection_error(rec)
+    stamps, columns = _series(scan)
+    margins_t, margin_array = _margin_table(scan.margins_t, scan.margins)
+    # Parameters: the metadata record, else the first event's new_parameters; then changes.
+    params, source = _initial_parameters(rec, scan.param_events)
+    final, changes, epsilons = _parameter_history(params, scan.param_events)
+    omega, omega_source, diagnostics_omega, initial_omega = _omegas(params, final, scan.diag_omega)
+    bag_count = _bag_message_count(rec)
     report = RunReport(
         path=rec.path, truncated=rec.truncated, tail_error=rec.tail_error, library=rec.header.library,
-        profile=rec.header.profile, stamps_ns=stamps, columns=columns, counts=counts,
-        dropped={t: n for t, n in gaps.items() if n > 0},
-        first_log_ns=first_log, last_log_ns=last_log, margins_t=np.array(margins_t), margins=margin_array,
-        parameters=params, parameters_source=source, final_parameters=final, changes=changes, resets=resets,
-        epsilons=epsilons, omega=omega, omega_source=omega_source, diagnostics_omega=diagnostics_omega,
-        settle_s=float(settle_s), bag_metadata_count=bag_count,
+        profile=rec.header.profile, stamps_ns=stamps, columns=columns, counts=scan.counts,
+        dropped=_recorder_drops(rec, scan),
+        first_log_ns=scan.first_log, last_log_ns=scan.last_log, margins_t=margins_t, margins=margin_array,
+        parameters=params, parameters_source=source, final_parameters=final, changes=changes,
+        resets=scan.resets, epsilons=epsilons, omega=omega, omega_source=omega_source,
+        diagnostics_omega=diagnostics_omega, settle_s=float(settle_s), bag_metadata_count=bag_count,
         damaged=sorted(rec.damaged.values(), key=lambda d: d.offset), summary_error=rec.summary_error)
-    report.stats["undecodable"] = undecodable
+    report.stats["undecodable"] = scan.undecodable
     report.stats["initial_omega"] = initial_omega
     _statistics(report)
     return report
@@ -454,9 +544,10 @@ def _mm(x: float) -> str:
     return f"{x * 1e3:.4f} mm"
 
 
-def summary_text(r: RunReport, outputs: dict[str, Path] | None = None) -> str:
-    s = r.stats
-    lines = [f"ftrm_ros report: {r.path.name}"]
+def _file_state_lines(r: RunReport) -> list[str]:
+    """The summary's lines on the file itself: complete, truncated, damaged (each damaged chunk
+    described) or with a damaged end, and a note on a tail error."""
+    lines = []
     if r.truncated:
         lines.append(f"file: {r.path} -- TRUNCATED (the recording did not finish: no summary/footer); "
                      f"reported its readable part, up to log time {r.last_log_ns * 1e-9:.3f} s"
@@ -480,7 +571,13 @@ def summary_text(r: RunReport, outputs: dict[str, Path] | None = None) -> str:
                      "stream, the data section is complete apart from the chunks above")
     if r.tail_error and not r.truncated:
         lines.append(f"note: {r.tail_error}")
-    lines.append(f"recorded by: {r.library or '?'} (profile {r.profile})")
+    return lines
+
+
+def _contents_lines(r: RunReport) -> list[str]:
+    """The summary's lines on what was recorded: writer, log-time range, messages per topic,
+    recorder drops and topics that did not decode."""
+    lines = [f"recorded by: {r.library or '?'} (profile {r.profile})"]
     total = sum(r.counts.values())
     duration = (r.last_log_ns - r.first_log_ns) * 1e-9 if r.first_log_ns is not None else 0.0
     lines.append(f"simulation time: {r.first_log_ns * 1e-9:.3f} to {r.last_log_ns * 1e-9:.3f} s "
@@ -494,9 +591,15 @@ def summary_text(r: RunReport, outputs: dict[str, Path] | None = None) -> str:
         ", ".join(f"{t}: {n}" for t, n in sorted(r.dropped.items())) if r.dropped else "none"))
     if r.stats.get("undecodable"):
         lines.append("could not decode: " + "; ".join(f"{t} ({e})" for t, e in r.stats["undecodable"].items()))
+    return lines
 
+
+def _deflection_lines(r: RunReport) -> list[str]:
+    """The summary's lines on the tip deflection: peak (also as % of L when known), RMS, final
+    value and the peak after the settling window."""
+    s = r.stats
     length = (r.final_parameters or {}).get("beam.length")
-    lines.append(f"tip deflection w(L) ({s['samples']} samples, t = {s['t0']:.3f} to {s['t1']:.3f} s):")
+    lines = [f"tip deflection w(L) ({s['samples']} samples, t = {s['t0']:.3f} to {s['t1']:.3f} s):"]
     lines.append(f"  peak |w|: {_mm(s['peak'])} at t = {s['peak_t']:.3f} s"
                  + (f" ({100 * s['peak'] / length:.2f} % of L = {length:g} m)" if length else ""))
     lines.append(f"  RMS w: {_mm(s['rms'])}; final w: {s['final'] * 1e3:+.4f} mm")
@@ -505,37 +608,57 @@ def summary_text(r: RunReport, outputs: dict[str, Path] | None = None) -> str:
                      f"at t = {s['settled_peak_t']:.3f} s")
     else:
         lines.append(f"  peak |w| after the {r.settle_s:g} s settling window: n/a (the run is shorter)")
+    return lines
+
+
+def _spectrum_lines(r: RunReport) -> list[str]:
+    """The summary's lines on the spectrum of w and the disturbance frequencies ε."""
     sp = r.spectrum
     if sp is not None:
-        lines.append(f"spectrum of w (Hann window, {sp.samples} samples at dt = {sp.dt:g} s"
-                     + (", resampled to a uniform grid" if sp.resampled else "")
-                     + f"; resolution {sp.resolution_hz:.4f} Hz = {2 * math.pi * sp.resolution_hz:.4f} rad/s):")
+        lines = [f"spectrum of w (Hann window, {sp.samples} samples at dt = {sp.dt:g} s"
+                 + (", resampled to a uniform grid" if sp.resampled else "")
+                 + f"; resolution {sp.resolution_hz:.4f} Hz = {2 * math.pi * sp.resolution_hz:.4f} rad/s):"]
         lines.append(f"  dominant frequency: {sp.dominant_hz:.4f} Hz = {2 * math.pi * sp.dominant_hz:.4f} rad/s "
                      f"(amplitude {_mm(sp.dominant_amplitude)})")
     else:
-        lines.append(f"spectrum of w: n/a ({s.get('spectrum_error', 'too few samples')})")
+        lines = [f"spectrum of w: n/a ({r.stats.get('spectrum_error', 'too few samples')})"]
     if r.epsilons:
         lines.append("  disturbance frequency eps: " + ", ".join(
             f"{e:g} rad/s ({e / (2 * math.pi):.4f} Hz)" for e in r.epsilons))
-    if r.omega is not None:
-        lines.append("  natural frequencies omega_n [rad/s]: " + ", ".join(f"{o:.4f}" for o in r.omega)
-                     + f" ({r.omega_source})")
-        if r.stats.get("initial_omega") is not None:
-            lines.append("  before the reset that changed the beam/model: " + ", ".join(
-                f"{o:.4f}" for o in r.stats["initial_omega"]))
-        if sp is not None:
-            nyquist = math.pi / sp.dt
-            above = [f"omega_{n} = {o:.4g}" for n, o in enumerate(r.omega, start=1) if o > nyquist]
-            if above:
-                lines.append(f"  above the Nyquist frequency {nyquist:.4g} rad/s of the samples (seen aliased): "
-                             + ", ".join(above))
-        if r.diagnostics_omega is not None and r.omega is not r.diagnostics_omega:
-            n = min(r.omega.size, r.diagnostics_omega.size)
-            agree = np.allclose(r.omega[:n], r.diagnostics_omega[:n], rtol=1e-5, atol=0)
-            lines.append("  /diagnostics omega_n: " + ", ".join(f"{o:g}" for o in r.diagnostics_omega)
-                         + (" (agree)" if agree and n == r.omega.size else " (DIFFER)"))
-    else:
-        lines.append(f"  natural frequencies: {r.omega_source}")
+    return lines
+
+
+def _omega_lines(r: RunReport) -> list[str]:
+    """The summary's lines on the natural frequencies ω_n: their source, those before a reset
+    that changed them, those above the samples' Nyquist frequency, and whether /diagnostics
+    agrees (rtol 1e-5)."""
+    if r.omega is None:
+        return [f"  natural frequencies: {r.omega_source}"]
+    sp = r.spectrum
+    lines = ["  natural frequencies omega_n [rad/s]: " + ", ".join(f"{o:.4f}" for o in r.omega)
+             + f" ({r.omega_source})"]
+    if r.stats.get("initial_omega") is not None:
+        lines.append("  before the reset that changed the beam/model: " + ", ".join(
+            f"{o:.4f}" for o in r.stats["initial_omega"]))
+    if sp is not None:
+        nyquist = math.pi / sp.dt
+        above = [f"omega_{n} = {o:.4g}" for n, o in enumerate(r.omega, start=1) if o > nyquist]
+        if above:
+            lines.append(f"  above the Nyquist frequency {nyquist:.4g} rad/s of the samples (seen aliased): "
+                         + ", ".join(above))
+    if r.diagnostics_omega is not None and r.omega is not r.diagnostics_omega:
+        n = min(r.omega.size, r.diagnostics_omega.size)
+        agree = np.allclose(r.omega[:n], r.diagnostics_omega[:n], rtol=1e-5, atol=0)
+        lines.append("  /diagnostics omega_n: " + ", ".join(f"{o:g}" for o in r.diagnostics_omega)
+                     + (" (agree)" if agree and n == r.omega.size else " (DIFFER)"))
+    return lines
+
+
+def _stage_and_margin_lines(r: RunReport) -> list[str]:
+    """The summary's lines on the stage (when recorded) and the stability margins: the last
+    recorded ones and the minimum over the run, per mode."""
+    s = r.stats
+    lines = []
     if "stage_final" in s:
         lines.append(f"stage: final position {s['stage_final']:.6g} m, travel {s['stage_travel']:.6g} m, "
                      f"peak speed {s['stage_peak_speed']:.6g} m/s"
@@ -550,7 +673,13 @@ def summary_text(r: RunReport, outputs: dict[str, Path] | None = None) -> str:
             lines.append(f"  mode {n}: {m:+.4f} ({state}); minimum over the run {lo:+.4f}")
     else:
         lines.append("stability margins: none recorded")
-    lines.append(f"parameters at start (from {r.parameters_source}):")
+    return lines
+
+
+def _parameter_lines(r: RunReport, outputs: dict[str, Path] | None) -> list[str]:
+    """The summary's lines on the parameters at start, their changes, the resets and (when
+    given) the output files."""
+    lines = [f"parameters at start (from {r.parameters_source}):"]
     for name, value in (r.parameters or {}).items():
         lines.append(f"  {name} = {value!r}" if isinstance(value, str) else f"  {name} = {value}")
     lines.append("parameter changes:" + (" none" if not r.changes else ""))
@@ -559,7 +688,22 @@ def summary_text(r: RunReport, outputs: dict[str, Path] | None = None) -> str:
     lines.append("resets: " + (", ".join(f"t = {t:.3f} s" for t in r.resets) if r.resets else "none"))
     if outputs:
         lines.append("outputs: " + ", ".join(str(p) for p in outputs.values()))
-    return "\n".join(lines) + "\n"
+    return lines
+
+
+def summary_text(r: RunReport, outputs: dict[str, Path] | None = None) -> str:
+    """The plain-text summary of ``r`` (what ``report`` prints and writes to ``*_summary.txt``),
+    newline-terminated; ``outputs`` (the written files) are listed last when given."""
+    return "\n".join([
+        f"ftrm_ros report: {r.path.name}",
+        *_file_state_lines(r),
+        *_contents_lines(r),
+        *_deflection_lines(r),
+        *_spectrum_lines(r),
+        *_omega_lines(r),
+        *_stage_and_margin_lines(r),
+        *_parameter_lines(r, outputs),
+    ]) + "\n"
 
 
 def write_csv(r: RunReport, path: Path) -> None:
@@ -575,35 +719,37 @@ def write_csv(r: RunReport, path: Path) -> None:
             writer.writerow(row)
 
 
-def write_plot(r: RunReport, path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(4, 1, figsize=(10, 12), constrained_layout=True)
-    t = r.t
+def _plot_title(r: RunReport) -> str:
+    """The figure title: the file name, flagged when truncated or damaged."""
     title = f"{r.path.name}" + ("  [TRUNCATED: readable part only]" if r.truncated else "")
     if r.damaged:
         lost = r.lost
         title += (f"  [DAMAGED: {len(r.damaged)} chunk(s) left out, "
                   f"{'?' if lost is None else lost} messages lost]")
-    fig.suptitle(title)
-    ax = axes[0]
-    ax.plot(t, r.w * 1e3, lw=0.8, color="tab:blue")
+    return title
+
+
+def _plot_deflection(ax, r: RunReport) -> None:
+    """Panel 1: tip deflection w(L) [mm] over t [s], peak and RMS in the title."""
+    ax.plot(r.t, r.w * 1e3, lw=0.8, color="tab:blue")
     ax.set_ylabel("tip deflection w(L) [mm]")
     ax.set_xlabel("t [s]")
     ax.axhline(0.0, color="0.6", lw=0.5)
     ax.grid(alpha=0.3)
     ax.set_title(f"peak |w| {r.stats['peak'] * 1e3:.3f} mm, RMS {r.stats['rms'] * 1e3:.3f} mm", fontsize=9)
 
-    ax = axes[1]
-    stage = r.columns["stage_position_m"]
-    ax.plot(t, stage, lw=0.8, color="tab:green")
+
+def _plot_stage(ax, r: RunReport) -> None:
+    """Panel 2: stage position s [m] over t [s]."""
+    ax.plot(r.t, r.columns["stage_position_m"], lw=0.8, color="tab:green")
     ax.set_ylabel("stage position s [m]")
     ax.set_xlabel("t [s]")
     ax.grid(alpha=0.3)
 
-    ax = axes[2]
+
+def _plot_margins(ax, r: RunReport) -> None:
+    """Panel 3: the stability margins per mode as steps over t (symlog), or a note that none
+    were recorded."""
     if r.margins.size:
         for n in range(r.margins.shape[1]):
             ax.step(r.margins_t, r.margins[:, n], where="post", lw=1.0, label=f"mode {n + 1}")
@@ -619,13 +765,19 @@ def write_plot(r: RunReport, path: Path) -> None:
     ax.set_xlabel("t [s]")
     ax.grid(alpha=0.3)
 
+
+def _mark_resets(axes, r: RunReport) -> None:
+    """A dashed line at every reset on the three time panels, labelled once on the first."""
     for ax in axes[:3]:
         for k, t_reset in enumerate(r.resets):
             ax.axvline(t_reset, color="0.4", ls="--", lw=0.8, label="reset" if k == 0 and ax is axes[0] else None)
     if r.resets:
         axes[0].legend(fontsize=8, loc="best")
 
-    ax = axes[3]
+
+def _plot_spectrum(ax, r: RunReport) -> None:
+    """Panel 4: the amplitude spectrum of w [mm] over ω [rad/s] (semilog), with ω_n, the aliases
+    of those above Nyquist and ε marked; axes only when there is no spectrum."""
     sp = r.spectrum
     if sp is not None:
         omega_axis = 2 * math.pi * sp.frequency_hz
@@ -652,6 +804,22 @@ def write_plot(r: RunReport, path: Path) -> None:
     ax.set_xlabel("angular frequency [rad/s]")
     ax.set_ylabel("amplitude of w [mm]")
     ax.grid(alpha=0.3, which="both")
+
+
+def write_plot(r: RunReport, path: Path) -> None:
+    """Write the four-panel report figure of ``r`` (deflection, stage, margins, spectrum; resets
+    marked) as a PNG to ``path`` (Agg backend, 110 dpi)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(4, 1, figsize=(10, 12), constrained_layout=True)
+    fig.suptitle(_plot_title(r))
+    _plot_deflection(axes[0], r)
+    _plot_stage(axes[1], r)
+    _plot_margins(axes[2], r)
+    _mark_resets(axes, r)
+    _plot_spectrum(axes[3], r)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

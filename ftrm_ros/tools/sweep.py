@@ -484,6 +484,42 @@ def _progress_bar(progress: Any, total: int):
     return (lambda n: None), (lambda: None)
 
 
+def _worker_count(max_workers: int | None) -> int:
+    """``max_workers`` as an int (default: usable cores); ValueError unless a positive integer."""
+    if max_workers is not None and (isinstance(max_workers, bool) or int(max_workers) != max_workers
+                                    or max_workers < 1):
+        raise ValueError(f"max_workers must be a positive integer, got {max_workers!r}")
+    return int(max_workers) if max_workers is not None else _default_workers()
+
+
+def _rows_per_chunk(chunk_size: int | None, n_rows: int, workers: int) -> int:
+    """``chunk_size`` as an int, default ≈ rows / (4 × workers) and at least 1; ValueError
+    unless a positive integer."""
+    if chunk_size is None:
+        chunk_size = max(1, math.ceil(n_rows / (4 * workers)))
+    if int(chunk_size) != chunk_size or chunk_size < 1:
+        raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    return int(chunk_size)
+
+
+def _run_chunks(backend: str, workers: int, task: Callable, chunks: list, client: Any,
+                collect: Callable) -> None:
+    """Run ``task`` on every chunk and pass each result to ``collect``: in this process for
+    "serial" (and for "processes" with one worker or one chunk), in a process pool of up to
+    ``workers`` single-threaded-BLAS processes for "processes", on dask otherwise."""
+    if backend == "serial" or (backend == "processes" and (workers == 1 or len(chunks) == 1)):
+        for chunk in chunks:
+            collect(task(chunk))
+    elif backend == "processes":
+        with _workers_skip_main_script(), \
+                ProcessPoolExecutor(max_workers=min(workers, len(chunks)),
+                                    initializer=single_threaded_blas) as pool:
+            for future in as_completed([pool.submit(task, c) for c in chunks]):
+                collect(future.result())
+    else:
+        _run_dask(task, chunks, client, collect)
+
+
 def sweep(grid: Mapping[str, Sequence[Any]], duration: float = 10.0, dt: float = DEFAULT_DT, *,
           fixed: Mapping[str, Any] | None = None, settle_time: float | None = None,
           allowable_amplitude: float = DEFAULT_ALLOWABLE_AMPLITUDE, backend: str = "processes",
@@ -512,15 +548,9 @@ def sweep(grid: Mapping[str, Sequence[Any]], duration: float = 10.0, dt: float =
     duration, dt, settle, allowable_amplitude = check_settings(duration, dt, settle_time,
                                                                allowable_amplitude)
     rows = expand_grid(grid, fixed)
-    if max_workers is not None and (isinstance(max_workers, bool) or int(max_workers) != max_workers
-                                    or max_workers < 1):
-        raise ValueError(f"max_workers must be a positive integer, got {max_workers!r}")
-    workers = int(max_workers) if max_workers is not None else _default_workers()
-    if chunk_size is None:
-        chunk_size = max(1, math.ceil(len(rows) / (4 * workers)))
-    if int(chunk_size) != chunk_size or chunk_size < 1:
-        raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
-    chunks = _chunks(rows, int(chunk_size))
+    workers = _worker_count(max_workers)
+    chunk_size = _rows_per_chunk(chunk_size, len(rows), workers)
+    chunks = _chunks(rows, chunk_size)
     task = partial(_run_chunk, duration=float(duration), dt=float(dt), settle_time=settle,
                    allowable_amplitude=float(allowable_amplitude))
     update, close = _progress_bar(progress, len(rows))
@@ -533,17 +563,7 @@ def sweep(grid: Mapping[str, Sequence[Any]], duration: float = 10.0, dt: float =
 
     start = time.perf_counter()
     try:
-        if backend == "serial" or (backend == "processes" and (workers == 1 or len(chunks) == 1)):
-            for chunk in chunks:
-                collect(task(chunk))
-        elif backend == "processes":
-            with _workers_skip_main_script(), \
-                    ProcessPoolExecutor(max_workers=min(workers, len(chunks)),
-                                        initializer=single_threaded_blas) as pool:
-                for future in as_completed([pool.submit(task, c) for c in chunks]):
-                    collect(future.result())
-        else:
-            _run_dask(task, chunks, client, collect)
+        _run_chunks(backend, workers, task, chunks, client, collect)
     finally:
         close()
     elapsed = time.perf_counter() - start
@@ -553,7 +573,7 @@ def sweep(grid: Mapping[str, Sequence[Any]], duration: float = 10.0, dt: float =
         assert row is not None
         table_rows.append({"run": index, **row})
     return SweepTable(table_rows, columns, elapsed,
-                      meta={"backend": backend, "chunks": len(chunks), "chunk_size": int(chunk_size),
+                      meta={"backend": backend, "chunks": len(chunks), "chunk_size": chunk_size,
                             "swept": list(resolve_names(grid, "grid"))})
 
 

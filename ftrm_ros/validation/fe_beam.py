@@ -250,6 +250,27 @@ def simulate_response(
     amplitude is tiny but makes the observed order below 2 until dt resolves modes 2–20
     (bench/fe_convergence.py).
     """
+    time, output_step = _check_time_grid(t, substeps)
+    step = output_step / substeps
+    n_steps = (time.size - 1) * substeps
+    acceleration_history = np.broadcast_to(
+        np.asarray(base_acceleration(np.arange(n_steps + 1) * step), dtype=float),
+        (n_steps + 1,),
+    )
+    mass_coefficient, stiffness_coefficient = rayleigh
+    damping = mass_coefficient * model.mass + stiffness_coefficient * model.stiffness
+    deflection, velocity, acceleration = _initial_state(
+        model, damping, acceleration_history[0], tip_deflection0, tip_velocity0)
+    displacement_out, velocity_out = _newmark_march(
+        model, damping, acceleration_history, step, substeps, time.size,
+        (deflection, velocity, acceleration))
+    return FEResponse(time, displacement_out, velocity_out, model.tip_index)
+
+
+def _check_time_grid(t: np.ndarray, substeps: int) -> tuple[np.ndarray, float]:
+    """``t`` as a float array and its output step [s]; :class:`ValueError` unless ``t`` is 1-D,
+    of at least two times, starts at 0, is uniformly spaced (rtol 1e-9) and increasing, and
+    ``substeps`` is a positive integer."""
     time = np.asarray(t, dtype=float)
     if time.ndim != 1 or time.size < 2 or time[0] != 0.0:
         raise ValueError("t must be a 1-D array of at least two times starting at 0")
@@ -260,17 +281,18 @@ def simulate_response(
         raise ValueError("t must be uniformly spaced and increasing")
     if int(substeps) != substeps or substeps < 1:
         raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+    return time, output_step
 
-    step = output_step / substeps
-    n_steps = (time.size - 1) * substeps
-    acceleration_history = np.broadcast_to(
-        np.asarray(base_acceleration(np.arange(n_steps + 1) * step), dtype=float),
-        (n_steps + 1,),
-    )
-    mass, stiffness, base_load = model.mass, model.stiffness, model.base_load
-    mass_coefficient, stiffness_coefficient = rayleigh
-    damping = mass_coefficient * mass + stiffness_coefficient * stiffness
 
+def _initial_state(
+    model: FEModel,
+    damping: np.ndarray,
+    base_acceleration0: float,
+    tip_deflection0: float,
+    tip_velocity0: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(w, ẇ, ẅ) at t = 0: the FE first mode shape scaled to the tip values (zero when both are
+    0), and ẅ solved from M ẅ = −r s̈(0) − C ẇ − K w."""
     deflection = np.zeros(model.n_dofs)
     velocity = np.zeros(model.n_dofs)
     if tip_deflection0 != 0.0 or tip_velocity0 != 0.0:
@@ -278,13 +300,31 @@ def simulate_response(
         deflection = tip_deflection0 * first_mode
         velocity = tip_velocity0 * first_mode
     acceleration = scipy.linalg.solve(
-        mass,
-        -base_load * acceleration_history[0] - damping @ velocity - stiffness @ deflection,
+        model.mass,
+        -model.base_load * base_acceleration0 - damping @ velocity - model.stiffness @ deflection,
         assume_a="pos",
     )
+    return deflection, velocity, acceleration
 
-    displacement_out = np.empty((time.size, model.n_dofs))
-    velocity_out = np.empty((time.size, model.n_dofs))
+
+def _newmark_march(
+    model: FEModel,
+    damping: np.ndarray,
+    acceleration_history: np.ndarray,
+    step: float,
+    substeps: int,
+    n_out: int,
+    state: tuple[np.ndarray, np.ndarray, np.ndarray],
+) -> tuple[np.ndarray, np.ndarray]:
+    """March the Newmark average-acceleration scheme (γ = 1/2, β = 1/4) from ``state`` = (w, ẇ,
+    ẅ) at t = 0 over ``len(acceleration_history) − 1`` steps of ``step`` [s], s̈ taken from
+    ``acceleration_history``; return w and ẇ at every ``substeps``-th step, shape (n_out, 2N)
+    each (row 0 the initial state)."""
+    mass, stiffness, base_load = model.mass, model.stiffness, model.base_load
+    deflection, velocity, acceleration = state
+    n_steps = acceleration_history.shape[0] - 1
+    displacement_out = np.empty((n_out, model.n_dofs))
+    velocity_out = np.empty((n_out, model.n_dofs))
     displacement_out[0], velocity_out[0] = deflection, velocity
     lu_factors, pivots = scipy.linalg.lu_factor(
         stiffness + (2.0 / step) * damping + (4.0 / step**2) * mass
@@ -307,7 +347,7 @@ def simulate_response(
         if n % substeps == 0:
             displacement_out[n // substeps] = deflection
             velocity_out[n // substeps] = velocity
-    return FEResponse(time, displacement_out, velocity_out, model.tip_index)
+    return displacement_out, velocity_out
 
 
 def simulate(
