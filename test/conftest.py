@@ -104,6 +104,19 @@ def start_sim(ros, **params):
     return ros.add(SimNode(context=ros.context, parameter_overrides=overrides))
 
 
+def record_short_run(path):
+    """Record 1 s of the default scenario with the installed ``sim`` (100 Hz streams, 0.4 × real
+    time, so that the recorder's ``record.flush_period`` writes several chunks) to ``path``."""
+    import subprocess
+
+    from ftrm_ros.testing import child_env, executable
+    proc = subprocess.run([str(executable("sim")), "--ros-args", "-p", "sim.duration:=1.0", "-p",
+                           "sim.realtime_factor:=0.4", "-p", "sim.publish_rate:=100.0", "-p", f"record.path:={path}"],
+                          env=child_env(next_domain_id()), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    return path
+
+
 class Collector:
     """Subscribes to a topic and keeps every message; ``event`` wakes waiters."""
 

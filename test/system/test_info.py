@@ -11,7 +11,7 @@ import time
 
 import pytest
 import yaml
-from conftest import next_domain_id
+from conftest import next_domain_id, record_short_run
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
@@ -26,13 +26,8 @@ def info(*args):
 
 @pytest.fixture(scope="module")
 def sim_run(tmp_path_factory):
-    """A real recording: 1 s of simulated time at 100 Hz, 0.4 x real time (several chunks)."""
-    path = tmp_path_factory.mktemp("info") / "run.mcap"
-    proc = subprocess.run([str(executable("sim")), "--ros-args", "-p", "sim.duration:=1.0", "-p",
-                           "sim.realtime_factor:=0.4", "-p", "sim.publish_rate:=100.0", "-p", f"record.path:={path}"],
-                          env=env_for(next_domain_id()), capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
-    return path
+    """A real recording of the default scenario (``conftest.record_short_run``)."""
+    return record_short_run(tmp_path_factory.mktemp("info") / "run.mcap")
 
 
 def independent(path):

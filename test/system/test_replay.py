@@ -16,7 +16,7 @@ import subprocess
 import threading
 
 import pytest
-from conftest import call_service, next_domain_id
+from conftest import call_service, next_domain_id, record_short_run
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
@@ -104,14 +104,8 @@ class RawProbe:
 
 @pytest.fixture(scope="module")
 def sim_run(tmp_path_factory):
-    """A real recording of the default scenario: 1 s of simulated time, 100 Hz streams, run at
-    0.4 x real time so that the recorder's 1 s flushes split it into several chunks."""
-    path = tmp_path_factory.mktemp("replay") / "run.mcap"
-    proc = subprocess.run([str(executable("sim")), "--ros-args", "-p", "sim.duration:=1.0", "-p",
-                           "sim.realtime_factor:=0.4", "-p", "sim.publish_rate:=100.0", "-p", f"record.path:={path}"],
-                          env=env_for(next_domain_id()), capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
-    return path
+    """A real recording of the default scenario (``conftest.record_short_run``)."""
+    return record_short_run(tmp_path_factory.mktemp("replay") / "run.mcap")
 
 
 def write_synthetic(path):
