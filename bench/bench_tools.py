@@ -13,9 +13,10 @@ is measured here, because wall-clock figures depend on the machine and its load:
   ``WORST_S``), and the first-to-last span within 20 % of the recorded span / 2 (so not rate 1);
 - replay SIGTERM: the replay is in a 60 s start delay; seconds from SIGTERM to its exit
   (target < ``SIGTERM_EXIT_S``, 5 s);
-- figures: all figures in a fresh interpreter: the run time ``figures`` reports in summary.json
-  (target < ``FIGURE_BUDGET_S``, 60 s, issue 5) and the wall time including interpreter start and
-  imports (target < ``FIGURE_BUDGET_S`` + 15 s).
+- figures: all figures in a fresh interpreter: the run time of the paper's Figs. 3–7 that
+  ``figures --timing`` reports (target < ``FIGURE_BUDGET_S``, 60 s, issue 5), that of the axial
+  Ince–Strutt chart, Fig. 8 (target < ``FIG8_BUDGET_S``, 30 s, issue 12), and the wall time
+  including interpreter start and imports (target < both budgets + 15 s).
 
 ``--check`` exits with status 1 when a target is missed. Each ROS measurement runs in a domain
 reserved like the tests' (lock files in ``$TMPDIR/ftrm_ros-domains``, ids 1..101).
@@ -45,6 +46,7 @@ WORST_S = 0.100
 SPAN_TOLERANCE = 0.2
 SIGTERM_EXIT_S = 5.0
 FIGURE_BUDGET_S = 60.0
+FIG8_BUDGET_S = 30.0
 FIGURE_STARTUP_S = 15.0
 SYNTH_TIP_MS = [0, 100, 150, 400, 410, 420, 700, 1000]  # uneven gaps: 100, 50, 250, 10, 10, 280, 300 ms
 
@@ -164,8 +166,9 @@ def sigterm_exit_seconds(path: Path) -> float:
     return elapsed
 
 
-def figures_times(folder: Path) -> tuple[float, float]:
-    """(run time `figures --timing` reports, wall time of the whole process) of `figures` [s]."""
+def figures_times(folder: Path) -> tuple[float, float, float]:
+    """(run time of Figs. 3-7 and of Fig. 8 that `figures --timing` reports, wall time of the
+    whole process) of `figures` [s]."""
     script = ("import sys; from ftrm_ros.paper.figures import main; "
               "sys.exit(main(['--out', sys.argv[1], '--quiet', '--timing', sys.argv[1] + '/timing.json']))")
     started = time.perf_counter()
@@ -173,7 +176,9 @@ def figures_times(folder: Path) -> tuple[float, float]:
     wall = time.perf_counter() - started
     if done.returncode != 0:
         raise RuntimeError(f"figures failed: {done.stderr}")
-    return json.loads((folder / "timing.json").read_text())["run_time_seconds"], wall
+    timing = json.loads((folder / "timing.json").read_text())
+    fig8 = timing["seconds_per_figure"].get("fig8", 0.0)
+    return timing["run_time_seconds"] - fig8, fig8, wall
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -208,12 +213,13 @@ def main(argv: list[str] | None = None) -> int:
                        f"(target < {SIGTERM_EXIT_S:g} s)", exit_s < SIGTERM_EXIT_S))
         if not args.skip_figures:
             (folder / "figures").mkdir()
-            run_time, wall = figures_times(folder / "figures")
-            checks.append((f"figures: run time {run_time:.1f} s (summary.json; target < {FIGURE_BUDGET_S:g} s)",
+            run_time, fig8, wall = figures_times(folder / "figures")
+            budget = FIGURE_BUDGET_S + FIG8_BUDGET_S + FIGURE_STARTUP_S
+            checks.append((f"figures: Figs. 3-7 run time {run_time:.1f} s (--timing; target < {FIGURE_BUDGET_S:g} s)",
                            run_time < FIGURE_BUDGET_S))
-            checks.append((f"figures: wall time {wall:.1f} s with interpreter start and imports "
-                           f"(target < {FIGURE_BUDGET_S + FIGURE_STARTUP_S:g} s)",
-                           wall < FIGURE_BUDGET_S + FIGURE_STARTUP_S))
+            checks.append((f"figures: Fig. 8 run time {fig8:.1f} s (target < {FIG8_BUDGET_S:g} s)", fig8 < FIG8_BUDGET_S))
+            checks.append((f"figures: wall time {wall:.1f} s with interpreter start and imports (target < {budget:g} s)",
+                           wall < budget))
     print("Targets:")
     for text, ok in checks:
         print(f"  [{'ok' if ok else 'MISSED'}] {text}")

@@ -1,5 +1,8 @@
 """Reproduce the paper's Figs. 3–7 (Liu et al. 2015, Section 3) on the batch path, and go past them.
 
+Fig. 8 (``ftrm_ros.paper.parametric``) goes past the paper: the Ince–Strutt chart of an *axial*
+ripple next to the transverse resonance bands, for the corrected model whatever ``--forcing`` says.
+
 ``ros2 run ftrm_ros figures [--out DIR] [--forcing corrected|paper|both] [--quiet]`` (or
 ``python -m ftrm_ros.paper.figures``) writes, for every figure, a PNG and the CSV data behind it, plus
 ``summary.json`` with the numbers REPRODUCTION.md quotes. No ROS import, no ROS graph: only the
@@ -59,7 +62,7 @@ from ftrm_ros.model.motion import ConstantAcceleration, ConstantVelocity, Harmon
 from ftrm_ros.model.params import BeamParams, ModelParams
 from ftrm_ros.model.simulate import InitialConditions, Trajectory, simulate
 from ftrm_ros.model.stability import LARGE_DEFLECTION_FRACTION, band_edges, band_half_width, paper_eq30_half_width
-from ftrm_ros.tools.sweep import single_threaded_blas, sweep, tip_metrics, write_csv
+from ftrm_ros.tools.sweep import _default_workers, single_threaded_blas, sweep, tip_metrics, write_csv
 
 #: Time span of every tip history and window peak [s] (the paper does not state its own).
 TIME_WINDOW = 10.0
@@ -571,6 +574,13 @@ def figure7(ctx: Context) -> dict[str, Any]:
 # Summary and entry point
 # --------------------------------------------------------------------------------------------
 
+def figure8(ctx: Context) -> dict[str, Any]:
+    """Fig. 8: the Ince–Strutt chart of an axial ripple beside the transverse bands (paper/parametric.py)."""
+    from ftrm_ros.paper import parametric
+
+    return parametric.figure8(ctx.out, workers=1 if ctx.backend == "serial" else _default_workers())
+
+
 def model_summary(models: dict[str, ModalModel]) -> dict[str, Any]:
     """Frequencies, participations, static deflections and the ε = 15 detuning."""
     beam = next(iter(models.values())).beam
@@ -595,7 +605,7 @@ def model_summary(models: dict[str, ModalModel]) -> dict[str, Any]:
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="figures", description=(
-        "Reproduce Figs. 3-7 of Liu et al. (2015) on the batch path (no ROS graph): PNGs, the CSV "
+        "Reproduce Figs. 3-7 of Liu et al. (2015) and the axial Fig. 8 on the batch path (no ROS graph): PNGs, the CSV "
         "behind each, and summary.json. Time window 10 s from the paper's initial values."))
     parser.add_argument("--out", default="figures", help="output directory (default: figures/)")
     parser.add_argument("--forcing", choices=("corrected", "paper", "both"), default="both",
@@ -638,7 +648,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                    **model_summary(models)}
         seconds = {}
         for name, make in (("fig3", figure3), ("fig4", figure4), ("fig5", figure5),
-                           ("fig6", figure6), ("fig7", figure7)):
+                           ("fig6", figure6), ("fig7", figure7), ("fig8", figure8)):
             bar.set_postfix_str(name)
             begin = time.perf_counter()
             summary.update(make(ctx))

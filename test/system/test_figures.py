@@ -283,3 +283,117 @@ def test_committed_fig5_csv_regenerates_byte_for_byte_and_pngs_carry_no_metadata
         assert not {"tEXt", "iTXt", "zTXt", "tIME"} & set(chunks), (png.name, chunks)
     summary = json.loads((figures_dir / "summary.json").read_text())
     assert not {"run_time_seconds", "seconds_per_figure"} & set(summary)  # no wall-clock times
+
+
+# --------------------------------------------------------------------------------------------
+# Fig. 8: the Ince–Strutt chart of an axial ripple (ftrm_ros/paper/parametric.py, docs/axial.md)
+# --------------------------------------------------------------------------------------------
+
+def mode1_geometric_tip():
+    """Ĝ_11 = ∫(L − x) φ_1′² dx / ∫φ_1² dx [1/m] (Eq. A2/A3 without tip mass, ρA cancels), by quadrature."""
+    k = BETA_L[0] / LENGTH
+    r = (np.sinh(BETA_L[0]) - np.sin(BETA_L[0])) / (np.cosh(BETA_L[0]) + np.cos(BETA_L[0]))
+
+    def phi(x):
+        return np.cosh(k * x) - np.cos(k * x) - r * (np.sinh(k * x) - np.sin(k * x))
+
+    def slope(x):
+        return k * (np.sinh(k * x) + np.sin(k * x) - r * (np.cosh(k * x) - np.cos(k * x)))
+
+    opts = dict(epsabs=0.0, epsrel=1e-13, limit=200)
+    return (quad(lambda x: (LENGTH - x) * slope(x) ** 2, 0, LENGTH, **opts)[0]
+            / quad(lambda x: phi(x) ** 2, 0, LENGTH, **opts)[0])
+
+
+def fig8_row(rows, excitation, mean, modes, order, gamma):
+    found = [r for r in rows if r["excitation"] == excitation and float(r["mean_acceleration"]) == mean
+             and (int(r["mode_m"]), int(r["mode_n"]), int(r["order"])) == (*modes, order)
+             and float(r["gamma"]) == gamma]
+    assert len(found) == 1, (excitation, mean, modes, order, gamma, len(found))
+    return {k: (v if k == "excitation" else float(v)) for k, v in found[0].items()}
+
+
+def test_fig8_principal_tongue_against_the_single_mode_mathieu_theory(figures_dir):
+    """η̈ + (ω² + γε² ĝ cos εt) η = 0 with τ = εt/2 is Mathieu's y'' + (a − 2q cos 2τ) y = 0 with
+    a = 4ω²/ε², q = −2γĝ. Its first tongue is 1 − |q| ≲ a ≲ 1 + |q| to first order, i.e.
+    ε = 2ω/√(1 ± q): half-width ωq = γ(2ω)²ĝ/(2ω), and μ ≈ qε/4 = γĝω at the center."""
+    rows = read(figures_dir / "fig8_ince_strutt.csv")
+    g11 = mode1_geometric_tip()
+    assert g11 == pytest.approx(2.7320, abs=1e-4)  # docs/axial.md
+    w = OMEGA[0]
+    for gamma in (1e-4, 1e-3):
+        row = fig8_row(rows, "axial", 0.0, (1, 1), 1, gamma)
+        q = 2.0 * gamma * g11
+        half = w * q
+        assert row["center"] == pytest.approx(2 * w, rel=1e-9)
+        tolerance = (1e-3 if gamma == 1e-4 else 1e-2) * half  # the next order is q/8 of the half-width
+        assert abs(row["lower"] - 2 * w / np.sqrt(1 + q)) <= tolerance
+        assert abs(row["upper"] - 2 * w / np.sqrt(1 - q)) <= tolerance
+        assert row["exponent_center"] == pytest.approx(gamma * g11 * w, rel=1e-3)
+    # The second-order tongue at ω_1 is narrower by orders of magnitude (its width grows like γ²).
+    second = fig8_row(rows, "axial", 0.0, (1, 1), 2, 1e-3)
+    first = fig8_row(rows, "axial", 0.0, (1, 1), 1, 1e-3)
+    assert second["lower"] < w < second["upper"]
+    assert second["upper"] - second["lower"] < 1e-3 * (first["upper"] - first["lower"])
+
+
+def test_fig8_hanging_tongue_is_centred_on_twice_the_fe_loaded_frequency(figures_dir):
+    """Hanging (a0 = +g) the principal tongue opens at 2Ω_1(+g), Ω_1(+g) from the independent
+    finite-element oracle; its midpoint sits 2Ω·7q²/16 above (Mathieu a_1, b_1 = 1 ± q − q²/8).
+
+    The chart has 5 modes. The full FE (64 elements) gives Ω_1(+g) = 16.2264278, 4e-6 rad/s
+    (2.5e-7) below the 5-mode value; the FE projected on its own 5 lowest modes gives the 5-mode
+    value to 1e-8 rad/s, and that is the number the midpoint is held to."""
+    from ftrm_ros.validation import fe_axial
+
+    fe = fe_axial.assemble_axial(LENGTH, WIDTH, THICKNESS, E, RHO, 64)
+    full = fe_axial.static_frequencies(fe, 9.81, 1)[0]
+    five = fe_axial.reduce_to_modes(fe, 5).frequencies(9.81)[0]
+    assert full == pytest.approx(16.2264, abs=1e-4)
+    rows = read(figures_dir / "fig8_ince_strutt.csv")
+    q = 2.0 * 1e-4 * mode1_geometric_tip()
+    hanging = fig8_row(rows, "axial", 9.81, (1, 1), 1, 1e-4)
+    half = 0.5 * (hanging["upper"] - hanging["lower"])
+    assert hanging["center"] == pytest.approx(2 * full, rel=5e-7)  # the 5-mode truncation
+    assert hanging["center"] == pytest.approx(2 * five, rel=1e-8)
+    middle = 0.5 * (hanging["upper"] + hanging["lower"])
+    assert abs(middle - 2 * five * (1 + 7 * q**2 / 16)) <= 1e-3 * half
+    assert half == pytest.approx(five * q, rel=0.01)  # Ĝ of the loaded mode differs by < 1 %
+    for gamma in (1e-4, 1e-3, 3e-3):  # the two principal tongues never overlap up to γ = 3 mm
+        flat = fig8_row(rows, "axial", 0.0, (1, 1), 1, gamma)
+        assert flat["upper"] < fig8_row(rows, "axial", 9.81, (1, 1), 1, gamma)["lower"]
+
+
+def test_fig8_transverse_bands_are_the_closed_form_resonance_bands(figures_dir):
+    """Transverse ripple: W_n = |p_n|γε²/|ω_n² − ε²| = W* at ε = ω_n √(W*/(W* ± |p_n|γ)), centred on ω_n."""
+    rows = read(figures_dir / "fig8_ince_strutt.csv")
+    allowable = 0.005
+    checked = 0
+    for n in range(5):
+        for gamma in (0.001, 0.003):
+            row = fig8_row(rows, "transverse", 0.0, (n + 1, n + 1), 1, gamma)
+            p = abs(P_CORRECTED[n])
+            assert row["center"] == pytest.approx(OMEGA[n], rel=1e-9)
+            assert row["allowable_amplitude"] == allowable and row["exponent_center"] == 0.0
+            assert row["lower"] == pytest.approx(OMEGA[n] * np.sqrt(allowable / (allowable + p * gamma)), rel=1e-7)
+            if p * gamma < allowable:
+                assert row["upper"] == pytest.approx(OMEGA[n] * np.sqrt(allowable / (allowable - p * gamma)),
+                                                     rel=1e-7)
+            else:
+                assert row["upper"] == np.inf
+            checked += 1
+    assert checked == 10
+
+
+def test_committed_fig8_csv_regenerates_byte_for_byte(figures_dir, tmp_path):
+    """figures/fig8_ince_strutt.csv equals the fixture's fresh run byte for byte, and
+    parametric.figure8 run again here, in one process (the fixture used worker processes), writes
+    the same CSV and PNG bytes."""
+    from ftrm_ros.paper import parametric
+
+    name = "fig8_ince_strutt.csv"
+    assert (figures_dir / name).read_bytes() == (COMMITTED / name).read_bytes(), \
+        "figures/ is stale or not reproducible: run `make figures`"
+    parametric.figure8(tmp_path, workers=1)
+    for produced in (name, "fig8_ince_strutt.png"):
+        assert (tmp_path / produced).read_bytes() == (figures_dir / produced).read_bytes(), produced

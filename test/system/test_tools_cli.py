@@ -274,7 +274,8 @@ OMEGA = (BETA_L / LENGTH) ** 2 * np.sqrt(E * SECOND_MOMENT / (RHO * AREA))
 FIGURE_FILES = {"fig3_tip_response.png", "fig3_tip_response.csv", "fig3_summary.csv", "fig4_amplitude.png",
                 "fig4_amplitude_epsilon.csv", "fig4_amplitude_gamma.csv", "fig5_sigma_gamma.png",
                 "fig5_sigma_gamma.csv", "fig6_combinations.png", "fig6_combinations.csv", "fig6_summary.csv",
-                "fig7_drive_effect.png", "fig7_drive_effect.csv", "fig7_histories.csv", "summary.json"}
+                "fig7_drive_effect.png", "fig7_drive_effect.csv", "fig7_histories.csv", "fig8_ince_strutt.png",
+                "fig8_ince_strutt.csv", "summary.json"}
 
 
 @pytest.mark.timeout(240)
