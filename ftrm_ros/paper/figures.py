@@ -248,17 +248,20 @@ def figure3(ctx: Context) -> dict[str, Any]:
 # Fig. 4: amplitude over ε and over γ
 # --------------------------------------------------------------------------------------------
 
-def figure4(ctx: Context) -> dict[str, Any]:
-    """Fig. 4: A_w and A_s over ε (0 … 130 rad/s, fine around ω_1, ω_2) and over γ."""
-    plt = _plt()
+def _fig4_epsilon_panel(ctx: Context, ax) -> tuple[list[dict], dict[str, Any]]:
+    """Fig. 4(a): sweep ε (``epsilon_grid``) at γ = 1 mm, a = 0.1 m/s² from the paper's initial values.
+
+    Plots A_w (window peak, blue) and A_s (stationary amplitude, orange, floored at 1e-9 m for the
+    log axis) per forcing on ``ax`` and styles it. Returns (CSV rows of fig4_amplitude_epsilon.csv,
+    summary with ``fig4_peak_epsilon`` (argmax A_w below (ω_1 + ω_2)/2), ``fig4_peak_near_omega2``
+    (argmax above) and ``fig4_stationary_minimum`` ((ε, A_s) from ``stationary_minimum``), keyed by forcing).
+    """
     grid = epsilon_grid(ctx.models[ctx.forcings[0]])
     by_eps = sweep({"model.forcing": list(ctx.forcings), "disturbance.frequency": grid}, TIME_WINDOW, TIME_STEP,
                    fixed={"disturbance.amplitude": PAPER_GAMMA, "motion.acceleration": PAPER_ACCELERATION},
                    backend=ctx.backend, progress=ctx.bar)
     eps_rows = []
     summary: dict[str, Any] = {"fig4_peak_epsilon": {}, "fig4_stationary_minimum": {}, "fig4_peak_near_omega2": {}}
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
-    ax = axes[0]
     for forcing in ctx.forcings:
         model = ctx.models[forcing]
         part = by_eps.where({"model.forcing": forcing})
@@ -285,7 +288,17 @@ def figure4(ctx: Context) -> dict[str, Any]:
     _legend(ax, [("window peak A_w: max |w(L,t)|, 0–10 s, a = 0.1, initial values", {"color": "tab:blue"}),
                  ("stationary A_s = γε²|Σ p_n/(ω_n² − ε²)|", {"color": "tab:orange"})], ctx.forcings,
             loc="lower right", fontsize=7)
+    return eps_rows, summary
 
+
+def _fig4_gamma_panel(ctx: Context, ax) -> list[dict]:
+    """Fig. 4(b): sweep γ ∈ FIG4_GAMMAS for ε ∈ FIG4_GAMMA_EPSILONS, twice.
+
+    Once the disturbance alone from rest (a = 0, zero initial values: A_w exactly linear in γ),
+    once the total (a = 0.1 m/s² and the paper's initial values). Plots both per forcing on ``ax``
+    (disturbance with markers, γ > 0 only for the log axis; total faint) and styles it. Returns the
+    rows of fig4_amplitude_gamma.csv, with A_s(ε) at each γ.
+    """
     grid = {"model.forcing": list(ctx.forcings), "disturbance.frequency": list(FIG4_GAMMA_EPSILONS),
             "disturbance.amplitude": list(FIG4_GAMMAS)}
     by_gamma = sweep(grid, TIME_WINDOW, TIME_STEP,
@@ -294,7 +307,6 @@ def figure4(ctx: Context) -> dict[str, Any]:
     total_by_gamma = sweep(grid, TIME_WINDOW, TIME_STEP, fixed={"motion.acceleration": PAPER_ACCELERATION},
                            backend=ctx.backend, progress=ctx.bar)
     gamma_rows = []
-    ax = axes[1]
     colors = dict(zip(FIG4_GAMMA_EPSILONS, ("tab:green", "tab:purple", "tab:red")))
     for forcing in ctx.forcings:
         model = ctx.models[forcing]
@@ -319,6 +331,19 @@ def figure4(ctx: Context) -> dict[str, Any]:
             + [("disturbance alone, from rest", {"marker": "o", "ms": 3}),
                ("total: a = 0.1 + initial values", {"lw": 0.7, "alpha": 0.6})], ctx.forcings,
             loc="lower right", fontsize=7)
+    return gamma_rows
+
+
+def figure4(ctx: Context) -> dict[str, Any]:
+    """Fig. 4: A_w and A_s over ε (0 … 130 rad/s, fine around ω_1, ω_2) and over γ.
+
+    Writes fig4_amplitude.png, fig4_amplitude_epsilon.csv and fig4_amplitude_gamma.csv to ``ctx.out``;
+    returns the summary of ``_fig4_epsilon_panel``.
+    """
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    eps_rows, summary = _fig4_epsilon_panel(ctx, axes[0])
+    gamma_rows = _fig4_gamma_panel(ctx, axes[1])
     fig.suptitle("Fig. 4 reproduced and extended: amplitude over disturbance frequency and amplitude", fontsize=10)
     fig.subplots_adjust(left=0.06, right=0.99, bottom=0.12, top=0.87, wspace=0.18)  # fixed: tight_layout costs a draw
     _save(fig, ctx.out / "fig4_amplitude.png")
@@ -350,65 +375,101 @@ def exact_band_edges(model: ModalModel, gamma: np.ndarray, tolerance: float) -> 
     return lower, upper
 
 
-def figure5(ctx: Context) -> dict[str, Any]:
-    """Fig. 5: the paper's Eq. 30 'stability boundaries' and the corrected resonance bands (W*)."""
+FIG5_COLORS = {"corrected": "tab:blue", "paper": "tab:red"}
+
+
+def _fig5_eq30_panel(ax, model0: ModalModel, gamma: np.ndarray, n: int) -> np.ndarray:
+    """Fig. 5 top row, mode n (0-based): the paper's Eq. 30 lines σ = ±¼ (m_n/ρA)|ω_n|γ, shaded between.
+
+    Eq. 30 does not depend on the forcing, so ``model0`` (the first forcing's model) supplies ω_n.
+    Returns the half-widths over ``gamma`` [SI units as printed, m²/s] for the bottom panel.
+    """
     from matplotlib.ticker import MaxNLocator
 
+    eq30 = np.array([paper_eq30_half_width(model0, g)[n] for g in gamma])
+    ax.plot(eq30, 1e3 * gamma, "k-", lw=1.2)
+    ax.plot(-eq30, 1e3 * gamma, "k-", lw=1.2)
+    ax.fill_betweenx(1e3 * gamma, -eq30, eq30, color="0.85")
+    ax.xaxis.set_major_locator(MaxNLocator(5))
+    ax.set_title(f"mode {n + 1}, ω_{n + 1} = {model0.omega[n]:.2f} rad/s: paper's Eq. 30 (forcing-independent)",
+                 fontsize=8)
+    ax.set_xlabel("σ = ±¼ (m_n/ρA) |ω_n| γ, in SI [m²/s, not rad/s]")
+    ax.set_ylabel("γ [mm]")
+    ax.grid(alpha=0.3)
+    return eq30
+
+
+def _fig5_band(ax, model: ModalModel, forcing: str, gamma: np.ndarray, n: int) -> list[dict]:
+    """Fig. 5 bottom row, mode n, one forcing: the band where W_n(ε) > W* = ALLOWABLE_AMPLITUDE.
+
+    Draws the exact edges (``exact_band_edges``; an infinite upper edge drawn at σ = 1e9, shaded
+    between) and the small-detuning ±σ*_n (``band_half_width``, dotted) on ``ax``. Returns the rows
+    of fig5_sigma_gamma.csv for this mode and forcing, one per γ (the upper edge may be inf).
+    """
+    rows = []
+    lower, upper = exact_band_edges(model, gamma, ALLOWABLE_AMPLITUDE)
+    approx = np.array([band_half_width(model, g, ALLOWABLE_AMPLITUDE)[n] for g in gamma])
+    c = FIG5_COLORS[forcing]
+    finite_upper = np.where(np.isfinite(upper[n]), upper[n], 1e9)
+    ax.fill_betweenx(1e3 * gamma, lower[n], finite_upper, color=c, alpha=0.12)
+    ax.plot(lower[n], 1e3 * gamma, LINESTYLE[forcing], color=c, lw=1.3)
+    ax.plot(finite_upper, 1e3 * gamma, LINESTYLE[forcing], color=c, lw=1.3)
+    ax.plot(approx, 1e3 * gamma, ":", color=c, lw=1.0)
+    ax.plot(-approx, 1e3 * gamma, ":", color=c, lw=1.0)
+    for g, lo, hi, ap, e30 in zip(gamma, lower[n], upper[n], approx,
+                                 [paper_eq30_half_width(model, g)[n] for g in gamma]):
+        rows.append({"mode": n + 1, "forcing": forcing, "gamma": g, "omega": model.omega[n],
+                     "participation": model.tip_participation[n], "allowable_amplitude": ALLOWABLE_AMPLITUDE,
+                     "band_lower_detuning": lo, "band_upper_detuning": hi,
+                     "band_half_width_approx": ap, "paper_eq30_half_width": e30})
+    return rows
+
+
+def _fig5_band_axes(ax, ctx: Context, gamma: np.ndarray, n: int, eq30: np.ndarray) -> None:
+    """Fig. 5 bottom row, mode n, after the bands: Eq. 30 for scale, the paper's (γ, ε) marks, axes.
+
+    The σ range is ±1.6 × the widest lower band edge at the largest γ over the forcings (at least
+    ±12 rad/s for mode 1); the paper's ε = 5 and 15 rad/s are marked (x, γ = 1 and 3 mm) where inside.
+    """
+    model0 = ctx.models[ctx.forcings[0]]
+    ax.plot(eq30, 1e3 * gamma, "k-", lw=1.0)
+    span = 1.6 * max(abs(exact_band_edges(ctx.models[f], gamma, ALLOWABLE_AMPLITUDE)[0][n, -1])
+                     for f in ctx.forcings)
+    span = max(span, 12.0) if n == 0 else span
+    for eps in (5.0, 15.0):
+        sigma = eps - model0.omega[n]
+        if abs(sigma) <= span:
+            ax.plot([sigma, sigma], [1.0, 3.0], "kx", ms=6)
+            ax.annotate(f"ε = {eps:g}", (sigma, 3.0), textcoords="offset points", xytext=(3, -10), fontsize=7)
+    ax.set_xlim(-span, span)
+    ax.set_ylim(0, 3.2)
+    ax.set_xlabel("σ = ε − ω_n [rad/s]")
+    ax.set_ylabel("γ [mm]")
+    ax.set_title(f"mode {n + 1}: band where W_n > W* = {1e3 * ALLOWABLE_AMPLITUDE:g} mm"
+                 + (" (x: the paper's (γ, ε))" if n == 0 else ""), fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def figure5(ctx: Context) -> dict[str, Any]:
+    """Fig. 5: the paper's Eq. 30 'stability boundaries' and the corrected resonance bands (W*).
+
+    Modes 1–3, γ = 0 … 3 mm (61 points); writes fig5_sigma_gamma.png and fig5_sigma_gamma.csv to
+    ``ctx.out`` and returns no summary numbers.
+    """
     plt = _plt()
     gamma = np.linspace(0.0, 0.003, 61)
     rows = []
-    colors = {"corrected": "tab:blue", "paper": "tab:red"}
     fig, axes = plt.subplots(2, 3, figsize=(13, 7.5))
     model0 = ctx.models[ctx.forcings[0]]
     for n in range(3):
-        top, bottom = axes[0, n], axes[1, n]
-        eq30 = np.array([paper_eq30_half_width(model0, g)[n] for g in gamma])
-        top.plot(eq30, 1e3 * gamma, "k-", lw=1.2)
-        top.plot(-eq30, 1e3 * gamma, "k-", lw=1.2)
-        top.fill_betweenx(1e3 * gamma, -eq30, eq30, color="0.85")
-        top.xaxis.set_major_locator(MaxNLocator(5))
-        top.set_title(f"mode {n + 1}, ω_{n + 1} = {model0.omega[n]:.2f} rad/s: paper's Eq. 30 (forcing-independent)",
-                      fontsize=8)
-        top.set_xlabel("σ = ±¼ (m_n/ρA) |ω_n| γ, in SI [m²/s, not rad/s]")
-        top.set_ylabel("γ [mm]")
-        top.grid(alpha=0.3)
+        eq30 = _fig5_eq30_panel(axes[0, n], model0, gamma, n)
         for forcing in ctx.forcings:
-            model = ctx.models[forcing]
-            lower, upper = exact_band_edges(model, gamma, ALLOWABLE_AMPLITUDE)
-            approx = np.array([band_half_width(model, g, ALLOWABLE_AMPLITUDE)[n] for g in gamma])
-            c = colors[forcing]
-            finite_upper = np.where(np.isfinite(upper[n]), upper[n], 1e9)
-            bottom.fill_betweenx(1e3 * gamma, lower[n], finite_upper, color=c, alpha=0.12)
-            bottom.plot(lower[n], 1e3 * gamma, LINESTYLE[forcing], color=c, lw=1.3)
-            bottom.plot(finite_upper, 1e3 * gamma, LINESTYLE[forcing], color=c, lw=1.3)
-            bottom.plot(approx, 1e3 * gamma, ":", color=c, lw=1.0)
-            bottom.plot(-approx, 1e3 * gamma, ":", color=c, lw=1.0)
-            for g, lo, hi, ap, e30 in zip(gamma, lower[n], upper[n], approx,
-                                         [paper_eq30_half_width(model, g)[n] for g in gamma]):
-                rows.append({"mode": n + 1, "forcing": forcing, "gamma": g, "omega": model.omega[n],
-                             "participation": model.tip_participation[n], "allowable_amplitude": ALLOWABLE_AMPLITUDE,
-                             "band_lower_detuning": lo, "band_upper_detuning": hi,
-                             "band_half_width_approx": ap, "paper_eq30_half_width": e30})
-        bottom.plot(eq30, 1e3 * gamma, "k-", lw=1.0)
-        span = 1.6 * max(abs(exact_band_edges(ctx.models[f], gamma, ALLOWABLE_AMPLITUDE)[0][n, -1])
-                         for f in ctx.forcings)
-        span = max(span, 12.0) if n == 0 else span
-        for eps in (5.0, 15.0):
-            sigma = eps - model0.omega[n]
-            if abs(sigma) <= span:
-                bottom.plot([sigma, sigma], [1.0, 3.0], "kx", ms=6)
-                bottom.annotate(f"ε = {eps:g}", (sigma, 3.0), textcoords="offset points", xytext=(3, -10), fontsize=7)
-        bottom.set_xlim(-span, span)
-        bottom.set_ylim(0, 3.2)
-        bottom.set_xlabel("σ = ε − ω_n [rad/s]")
-        bottom.set_ylabel("γ [mm]")
-        bottom.set_title(f"mode {n + 1}: band where W_n > W* = {1e3 * ALLOWABLE_AMPLITUDE:g} mm"
-                         + (" (x: the paper's (γ, ε))" if n == 0 else ""), fontsize=8)
-        bottom.grid(alpha=0.3)
+            rows += _fig5_band(axes[1, n], ctx.models[forcing], forcing, gamma, n)
+        _fig5_band_axes(axes[1, n], ctx, gamma, n, eq30)
     _legend(axes[1, 0], [("exact band edges, W_n(ε) = W*", {"lw": 1.3}),
                          ("small-detuning ±σ*_n = |p_n|ω_nγ/(2W*)", {"ls": ":", "lw": 1.0}),
                          ("paper's Eq. 30 (invisibly thin here)", {"color": "k", "lw": 1.0})]
-            + [(f"{LABEL[f]} forcing", {"color": colors[f]}) for f in ctx.forcings], (),
+            + [(f"{LABEL[f]} forcing", {"color": FIG5_COLORS[f]}) for f in ctx.forcings], (),
             loc="lower right", fontsize=6.5)
     fig.suptitle("Fig. 5 reproduced: top, the paper's Eq. 30 lines (no stability boundary: the system is linear "
                  "and directly forced); bottom, the corrected resonance bands", fontsize=9)
@@ -476,6 +537,111 @@ def figure6(ctx: Context) -> dict[str, Any]:
 # Fig. 7: acceleration and velocity against the disturbance response
 # --------------------------------------------------------------------------------------------
 
+FIG7_COLORS = dict(zip(FIG7_EPSILONS, ("k", "tab:blue", "tab:red")))
+
+
+def _fig7_row(drive: str, value: float, eps: float, forcing: str, model: ModalModel,
+              total: np.ndarray, ideal: np.ndarray, rest: np.ndarray | None) -> dict[str, Any]:
+    """One row of fig7_drive_effect.csv from tip histories w(L, t) [m] of one drive value and ε.
+
+    ``total`` with the disturbance, ``ideal`` without (ε = 0), ``rest`` the disturbance alone from
+    rest (None for ε = 0, peak 0). Peaks are window peaks; relative_difference is the paper's
+    "error" (A_w − A_w,ideal)/A_w,ideal; the static deflections are for the drive's acceleration.
+    """
+    total_peak = float(np.max(np.abs(total)))
+    ideal_peak = float(np.max(np.abs(ideal)))
+    drive_acceleration = value if drive == "acceleration" else 0.0
+    return {"drive": drive, "value": value, "epsilon": eps, "gamma": PAPER_GAMMA if eps else 0.0,
+            "forcing": forcing, "total_peak": total_peak, "ideal_peak": ideal_peak,
+            "disturbance_peak": float(np.max(np.abs(total - ideal))),
+            "disturbance_from_rest_peak": float(np.max(np.abs(rest))) if rest is not None else 0.0,
+            "relative_difference": (total_peak - ideal_peak) / ideal_peak,
+            "static_deflection": model.static_tip_deflection(drive_acceleration),
+            "exact_static_deflection": exact_static_tip_deflection(model.beam, drive_acceleration)}
+
+
+def _fig7_runs(ctx: Context, drive: str, values: Sequence[float], forcing: str, rows: list[dict],
+               hist: dict[str, np.ndarray], spread: dict[str, float]) -> tuple[dict, np.ndarray]:
+    """Simulate Fig. 7 for one drive ("acceleration" or "velocity") and forcing over ``values``.
+
+    For every value and ε ∈ FIG7_EPSILONS: the drive with γ = 1 mm (ε = 0: without), appending a
+    ``_fig7_row`` to ``rows``. ``hist`` gets the ε = 5 total and disturbance part of the first and
+    last value; ``spread`` the largest |part − disturbance from rest| per (drive, ε, forcing), which
+    superposition makes zero up to rounding. Returns ({ε: (total peaks, part peaks, relative)}, t).
+    """
+    make = acceleration_drive if drive == "acceleration" else velocity_drive
+    model = ctx.models[forcing]
+    from_rest = {eps: ctx.simulate(StageMotion(Hold(), HarmonicDisturbance(PAPER_GAMMA, eps)), forcing,
+                                   AT_REST).tip_deflection for eps in FIG7_EPSILONS if eps > 0}
+    curves = {eps: ([], [], []) for eps in FIG7_EPSILONS}
+    t = None
+    for value in values:
+        ideal = ctx.simulate(make(value), forcing)
+        t = ideal.t
+        for eps in FIG7_EPSILONS:
+            total = ideal if eps == 0 else ctx.simulate(make(value, PAPER_GAMMA, eps), forcing)
+            part = total.tip_deflection - ideal.tip_deflection
+            row = _fig7_row(drive, value, eps, forcing, model, total.tip_deflection, ideal.tip_deflection,
+                            from_rest.get(eps))
+            rows.append(row)
+            for k, name in enumerate(("total_peak", "disturbance_peak", "relative_difference")):
+                curves[eps][k].append(row[name])
+            if eps == 5.0 and value in (values[0], values[-1]):
+                hist[f"{drive}={value:g}|eps=5|{forcing}|total"] = total.tip_deflection
+                hist[f"{drive}={value:g}|eps=5|{forcing}|disturbance_part"] = part
+            if eps > 0:
+                key = f"{drive}|eps={eps:g}|{forcing}"
+                spread[key] = max(spread.get(key, 0.0), float(np.max(np.abs(part - from_rest[eps]))))
+    return curves, t
+
+
+def _fig7_plot(axes_row, drive: str, values: Sequence[float], forcing: str, curves: dict,
+               hist: dict[str, np.ndarray], t: np.ndarray) -> None:
+    """Draw one forcing's Fig. 7 curves on one row of axes (peaks [mm], relative difference [%], ε = 5 histories).
+
+    ``curves`` and ``hist`` as filled by ``_fig7_runs``; histories are drawn every HISTORY_STEP.
+    """
+    stride = int(round(HISTORY_STEP / TIME_STEP))
+    for eps in FIG7_EPSILONS:
+        total_peaks, part_peaks, relative = curves[eps]
+        axes_row[0].plot(values, 1e3 * np.array(total_peaks), LINESTYLE[forcing], color=FIG7_COLORS[eps],
+                         marker="o", ms=3)
+        if eps > 0:
+            axes_row[0].plot(values, 1e3 * np.array(part_peaks), LINESTYLE[forcing], color=FIG7_COLORS[eps],
+                             marker="s", mfc="none", ms=4, lw=0.8)
+            axes_row[1].plot(values, 1e2 * np.array(relative), LINESTYLE[forcing], color=FIG7_COLORS[eps],
+                             marker="o", ms=3)
+    for value, color in ((values[0], "tab:blue"), (values[-1], "tab:orange")):
+        axes_row[2].plot(t[::stride], 1e3 * hist[f"{drive}={value:g}|eps=5|{forcing}|total"][::stride],
+                         LINESTYLE[forcing], color=color, lw=0.6, alpha=0.7)
+        axes_row[2].plot(t[::stride], 1e3 * hist[f"{drive}={value:g}|eps=5|{forcing}|disturbance_part"][::stride],
+                         LINESTYLE[forcing], color=color, lw=2.2 if value == values[0] else 1.0)
+
+
+def _fig7_style(axes_row, r: int, sym: str, unit: str, values: Sequence[float], forcings: Sequence[str]) -> None:
+    """Scales, titles, labels, grids and legends of Fig. 7 row r (0: acceleration, 1: velocity)."""
+    axes_row[0].set_yscale("log")
+    axes_row[0].set_title(f"({'a' if r == 0 else 'b'}) window peak over {sym}: total (o), disturbance part (□)",
+                          fontsize=9)
+    axes_row[1].set_yscale("log")
+    axes_row[1].set_title("the paper's 'error': (A_w − A_w,ideal)/A_w,ideal", fontsize=9)
+    axes_row[2].set_title("ε = 5: disturbance part (thick, thin: identical), total (faint)", fontsize=8)
+    for c in range(2):
+        axes_row[c].set_xscale("log")
+        axes_row[c].set_xlabel(f"{sym} [{unit}]")
+    axes_row[0].set_ylabel("window peak, 0–10 s [mm]")
+    axes_row[1].set_ylabel("relative difference [%]")
+    axes_row[2].set_xlabel("t [s]")
+    axes_row[2].set_ylabel("w(L, t) [mm]")
+    for ax in axes_row:
+        ax.grid(alpha=0.3, which="both")
+    _legend(axes_row[0], [(f"ε = {e:g} rad/s", {"color": c}) for e, c in FIG7_COLORS.items()], forcings,
+            loc="center right", fontsize=6.5)
+    _legend(axes_row[2], [(f"{sym} = {values[0]:g} {unit}", {"color": "tab:blue"}),
+                          (f"{sym} = {values[-1]:g} {unit}", {"color": "tab:orange"})], forcings,
+            loc="lower right", fontsize=6.5)
+
+
 def figure7(ctx: Context) -> dict[str, Any]:
     """Fig. 7: window peaks over a and v for ε ∈ {0, 5, 15}; total and disturbance part.
 
@@ -483,81 +649,19 @@ def figure7(ctx: Context) -> dict[str, Any]:
     checked against the disturbance alone from rest: the system is linear, so it cannot depend on
     a or v at all (docs/model.md item 5). The paper's "error" is the relative difference of the
     window peaks, (A_w − A_w,ideal)/A_w,ideal, which shrinks with a only because A_w,ideal grows.
+    Writes fig7_drive_effect.png/.csv and fig7_histories.csv; returns the superposition spread.
     """
     plt = _plt()
-    colors = dict(zip(FIG7_EPSILONS, ("k", "tab:blue", "tab:red")))
     fig, axes = plt.subplots(2, 3, figsize=(14, 7.5))
     rows, hist = [], {}
-    stride = int(round(HISTORY_STEP / TIME_STEP))
     t = None
     spread: dict[str, float] = {}
     for r, (drive, values) in enumerate((("acceleration", FIG7_ACCELERATIONS), ("velocity", FIG7_VELOCITIES))):
-        make = acceleration_drive if drive == "acceleration" else velocity_drive
         sym, unit = ("a", "m/s²") if drive == "acceleration" else ("v", "m/s")
         for forcing in ctx.forcings:
-            model = ctx.models[forcing]
-            from_rest = {eps: ctx.simulate(StageMotion(Hold(), HarmonicDisturbance(PAPER_GAMMA, eps)), forcing,
-                                           AT_REST).tip_deflection for eps in FIG7_EPSILONS if eps > 0}
-            curves = {eps: ([], [], []) for eps in FIG7_EPSILONS}
-            for value in values:
-                ideal = ctx.simulate(make(value), forcing)
-                t = ideal.t
-                drive_acceleration = value if drive == "acceleration" else 0.0
-                for eps in FIG7_EPSILONS:
-                    total = ideal if eps == 0 else ctx.simulate(make(value, PAPER_GAMMA, eps), forcing)
-                    part = total.tip_deflection - ideal.tip_deflection
-                    total_peak = float(np.max(np.abs(total.tip_deflection)))
-                    ideal_peak = float(np.max(np.abs(ideal.tip_deflection)))
-                    part_peak = float(np.max(np.abs(part)))
-                    rest_peak = float(np.max(np.abs(from_rest[eps]))) if eps > 0 else 0.0
-                    rows.append({"drive": drive, "value": value, "epsilon": eps, "gamma": PAPER_GAMMA if eps else 0.0,
-                                 "forcing": forcing, "total_peak": total_peak, "ideal_peak": ideal_peak,
-                                 "disturbance_peak": part_peak, "disturbance_from_rest_peak": rest_peak,
-                                 "relative_difference": (total_peak - ideal_peak) / ideal_peak,
-                                 "static_deflection": model.static_tip_deflection(drive_acceleration),
-                                 "exact_static_deflection": exact_static_tip_deflection(model.beam, drive_acceleration)})
-                    for k, v in enumerate((total_peak, part_peak, (total_peak - ideal_peak) / ideal_peak)):
-                        curves[eps][k].append(v)
-                    if eps == 5.0 and value in (values[0], values[-1]):
-                        hist[f"{drive}={value:g}|eps=5|{forcing}|total"] = total.tip_deflection
-                        hist[f"{drive}={value:g}|eps=5|{forcing}|disturbance_part"] = part
-                    if eps > 0:
-                        key = f"{drive}|eps={eps:g}|{forcing}"
-                        spread[key] = max(spread.get(key, 0.0), float(np.max(np.abs(part - from_rest[eps]))))
-            for eps in FIG7_EPSILONS:
-                total_peaks, part_peaks, relative = curves[eps]
-                axes[r, 0].plot(values, 1e3 * np.array(total_peaks), LINESTYLE[forcing], color=colors[eps],
-                                marker="o", ms=3)
-                if eps > 0:
-                    axes[r, 0].plot(values, 1e3 * np.array(part_peaks), LINESTYLE[forcing], color=colors[eps],
-                                    marker="s", mfc="none", ms=4, lw=0.8)
-                    axes[r, 1].plot(values, 1e2 * np.array(relative), LINESTYLE[forcing], color=colors[eps],
-                                    marker="o", ms=3)
-            for value, color in ((values[0], "tab:blue"), (values[-1], "tab:orange")):
-                axes[r, 2].plot(t[::stride], 1e3 * hist[f"{drive}={value:g}|eps=5|{forcing}|total"][::stride],
-                                LINESTYLE[forcing], color=color, lw=0.6, alpha=0.7)
-                axes[r, 2].plot(t[::stride], 1e3 * hist[f"{drive}={value:g}|eps=5|{forcing}|disturbance_part"][::stride],
-                                LINESTYLE[forcing], color=color, lw=2.2 if value == values[0] else 1.0)
-        axes[r, 0].set_yscale("log")
-        axes[r, 0].set_title(f"({'a' if r == 0 else 'b'}) window peak over {sym}: total (o), disturbance part (□)",
-                             fontsize=9)
-        axes[r, 1].set_yscale("log")
-        axes[r, 1].set_title("the paper's 'error': (A_w − A_w,ideal)/A_w,ideal", fontsize=9)
-        axes[r, 2].set_title("ε = 5: disturbance part (thick, thin: identical), total (faint)", fontsize=8)
-        for c in range(2):
-            axes[r, c].set_xscale("log")
-            axes[r, c].set_xlabel(f"{sym} [{unit}]")
-        axes[r, 0].set_ylabel("window peak, 0–10 s [mm]")
-        axes[r, 1].set_ylabel("relative difference [%]")
-        axes[r, 2].set_xlabel("t [s]")
-        axes[r, 2].set_ylabel("w(L, t) [mm]")
-        for ax in axes[r]:
-            ax.grid(alpha=0.3, which="both")
-        _legend(axes[r, 0], [(f"ε = {e:g} rad/s", {"color": c}) for e, c in colors.items()], ctx.forcings,
-                loc="center right", fontsize=6.5)
-        _legend(axes[r, 2], [(f"{sym} = {values[0]:g} {unit}", {"color": "tab:blue"}),
-                             (f"{sym} = {values[-1]:g} {unit}", {"color": "tab:orange"})], ctx.forcings,
-                loc="lower right", fontsize=6.5)
+            curves, t = _fig7_runs(ctx, drive, values, forcing, rows, hist, spread)
+            _fig7_plot(axes[r], drive, values, forcing, curves, hist, t)
+        _fig7_style(axes[r], r, sym, unit, values, ctx.forcings)
     fig.suptitle("Fig. 7 reproduced: acceleration and velocity against the disturbance response "
                  "(γ = 1 mm); by superposition the disturbance part never changes", fontsize=10)
     fig.subplots_adjust(left=0.05, right=0.99, bottom=0.07, top=0.91, wspace=0.22, hspace=0.32)  # fixed: tight_layout costs a draw
