@@ -8,8 +8,9 @@ machine is caught up by the next block (deterministic stepping), so late wake-up
 time was actually lost (the loop fell more than ``MAX_CATCH_UP_S`` behind and re-anchored) or the
 loop is more than ``BEHIND_S`` behind its schedule at the report (wall time against the wall time
 at which the reported step was due). A
-condition, once seen, holds its warning for ``HOLD_REPORTS`` reports (hysteresis), so an
-intermittent fault shows as one steady WARN instead of alternating OK/WARN.
+condition, once seen, holds its warning for ``HOLD_REPORTS`` reports in all, the one it was seen
+in included (hysteresis), so an intermittent fault shows as one steady WARN instead of alternating
+OK/WARN. While paused the loop cannot be late: a held "falling behind" ends with the pause.
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ from ftrm_ros.ros.messages import stamp
 LEVEL = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN, "ERROR": DiagnosticStatus.ERROR}
 #: Behind schedule by more than this at a report [s]: falling behind (a fifth of the catch-up limit).
 BEHIND_S = 0.05
-#: A condition keeps its warning for this many reports after it was last seen.
+#: A condition keeps its warning for this many reports, the one it was last seen in included.
 HOLD_REPORTS = 3
 _MODE_TEXT = {"OK": "outside the resonance band", "WARN": "near the resonance band",
               "ERROR": "inside the resonance band"}
@@ -47,7 +48,9 @@ class Health:
     reasons to show now (empty: OK)."""
 
     def __init__(self):
-        self._last: Sample | None = None
+        # Counters start at zero: what happened before the first report is reported in it.
+        self._last = Sample(lag_s=0.0, paused=False, lost_real_time_s=0.0, dropped_publications=0,
+                            failed_publications=0, large_deflection=False)
         self._hold: dict[str, int] = {}  # reason key -> reports left
         self._texts: dict[str, str] = {}  # reason key -> its latest wording
 
@@ -56,8 +59,6 @@ class Health:
         seen = {}
         if sample.large_deflection:
             seen["large"] = "tip deflection above 3 % of L: past linear theory"
-        if last is None:
-            return seen
         behind = sample.lost_real_time_s > last.lost_real_time_s or (not sample.paused and sample.lag_s > BEHIND_S)
         if behind:
             seen["late"] = "falling behind real time"
@@ -70,6 +71,8 @@ class Health:
     def update(self, sample: Sample) -> list[str]:
         seen = self._seen(sample)
         self._last = sample
+        if sample.paused:
+            self._hold.pop("late", None)
         for key, text in seen.items():
             self._hold[key] = HOLD_REPORTS if key != "large" else 1  # a deflection is a state, not an event
             self._texts[key] = text

@@ -37,37 +37,43 @@ class FrameSinks:
 
         The high-rate topics (every ``every`` steps; ``/clock`` at ``sim.clock_rate``) become CDR
         rows for the whole block at once (``ftrm_ros.bag.cdr``) and go to the recorder as one batch,
-        which writes them in log-time order; markers, margins and diagnostics are built at their
-        own steps. As fast as possible, nothing is published on a topic that no subscriber matches
+        which writes them in log-time order, and message by message in step order to the DDS
+        publishers and to a Foxglove client watching the topic; markers, margins and diagnostics
+        are built at their own steps. As fast as possible, nothing is published on a topic that no subscriber matches
         (a latched margins message is republished only when it changes).
         """
         now = self._time_offset_ns + frame.steps * self._dt_ns
         rare = self._rare_steps(now)
-        rec = self.recorder
+        rec, viz = self.recorder, self.viz
         streams = self._stream_rows(frame, now, every)
-        live = [(pub, idx, data) for pub, _, idx, data in streams if self._realtime or pub.get_subscription_count()]
+        # Per message, in step order: the DDS publishers, and a Foxglove client watching a topic
+        # (so it never sees a stamp older than the last one it got).
+        entries = [(pub, None, idx, data) for pub, _, idx, data in streams
+                   if self._realtime or pub.get_subscription_count()]
+        entries += [(None, topic, idx, data) for _, topic, idx, data in streams
+                    if viz is not None and viz.has_subscribers(topic)]
         if rec is not None and not self._realtime:
             self._wait_for_recorder(sum(idx.size for _, _, idx, _ in streams) + len(rare))
         with rec.batch() if rec is not None else contextlib.nullcontext():
-            for _, topic, idx, data in streams:
-                log_times = np.maximum(now[idx], 1)
-                if rec is not None:
-                    rec.write_rows(topic, data, log_times)
-                if self.viz is not None:
-                    self.viz.write_rows(topic, data, log_times)
-            if not live:
+            if rec is not None:
+                for _, topic, idx, data in streams:
+                    rec.write_rows(topic, data, np.maximum(now[idx], 1))
+            if not entries:
                 for j, kind in rare:
                     self._publish_rare(kind, frame, j, int(now[j]))
                 return
-            # Live: every message in step order, the streams (in table order) before the rare ones.
-            events = [(int(j), k, i) for k, (_, idx, _) in enumerate(live) for i, j in enumerate(idx.tolist())]
-            events += [(j, len(live) + rank, kind) for rank, (j, kind) in enumerate(rare)]
+            # The streams (DDS in table order, then Foxglove) before the rare ones at one step.
+            events = [(int(j), k, i) for k, (_, _, idx, _) in enumerate(entries) for i, j in enumerate(idx.tolist())]
+            events += [(j, len(entries) + rank, kind) for rank, (j, kind) in enumerate(rare)]
             for j, k, item in sorted(events):
-                if k < len(live):
-                    pub, _, data = live[k]
+                if k >= len(entries):
+                    self._publish_rare(item, frame, j, int(now[j]))
+                    continue
+                pub, topic, _, data = entries[k]
+                if pub is not None:
                     self._send(pub, data[item].tobytes())
                 else:
-                    self._publish_rare(item, frame, j, int(now[j]))
+                    viz.write(topic, data[item].tobytes(), max(int(now[j]), 1))
 
     def _takes(self, pub) -> bool:
         """Whether anyone takes ``pub``'s messages now: the recording, real-time publishing (every
@@ -110,14 +116,15 @@ class FrameSinks:
             self._publish_diagnostics(now, float(frame.tip[j]), send)
 
     # -- publishing -----------------------------------------------------------------------------
-    def _publish(self, pub, topic: str, msg, at_ns: int | None = None, send: bool = True) -> None:
-        """Publish ``msg`` (``_send``, unless not ``send``) and record it at ``at_ns`` (default:
-        now), serialised once."""
+    def _publish(self, pub, topic: str, msg, at_ns: int | None = None, send: bool = True,
+                 record: bool = True) -> None:
+        """Publish ``msg`` (``_send``, unless not ``send``) and, unless not ``record``, record it
+        at ``at_ns`` (default: now), serialised once; a Foxglove client gets it too."""
         data = msg if self.recorder is None and self.viz is None else serialize_message(msg)
         if send:
             self._send(pub, data)
         log_time = max(self.now_ns if at_ns is None else at_ns, 1)
-        if self.recorder is not None:
+        if self.recorder is not None and record:
             self.recorder.write(topic, data, log_time)
         if self.viz is not None:
             self.viz.write(topic, data, log_time)
@@ -183,8 +190,9 @@ class FrameSinks:
                     (self.pub_modes, self.topic_modes, rows, cdr.float64_multiarray(frame.eta[rows], "mode"))]
         config = self.engine.config
         if config["sim.publish_clock"] and self.pub_clock is not None:
-            clock_every = max(1, int(round(1.0 / (config["sim.clock_rate"] * self.engine.dt))))
-            ticks = np.flatnonzero(frame.steps % clock_every == 0)
+            # On the continuous simulation clock (as the markers), so its spacing holds across a reset.
+            period_ns = max(1, int(round(1.0 / (config["sim.clock_rate"] * self.engine.dt)))) * self._dt_ns
+            ticks = np.flatnonzero(now % period_ns < self._dt_ns)
             if ticks.size and wanted(self.pub_clock):
                 out.append((self.pub_clock, self.topics["clock"], ticks, cdr.clock(now[ticks])))
         return out
@@ -206,8 +214,9 @@ class FrameSinks:
         due = self._anchor_wall + (self.engine.step_index - self._anchor_step) * self.engine.dt / rtf
         return max(0.0, time.monotonic() - due)
 
-    def _publish_diagnostics(self, now: int, tip: float, send: bool = True) -> None:
-        """``/diagnostics`` (``ftrm_ros.ros.diagnostics``): the modes' margins and the loop's health."""
+    def _publish_diagnostics(self, now: int, tip: float, send: bool = True, record: bool = True) -> None:
+        """``/diagnostics`` (``ftrm_ros.ros.diagnostics``): the modes' margins and the loop's health.
+        The reports while paused are not recorded (they would repeat one log time)."""
         eng = self.engine
         prefix = self.get_fully_qualified_name()
         large = is_large_deflection(tip, eng.modal.beam.length)
@@ -231,4 +240,5 @@ class FrameSinks:
                            "recording_error": str(rec.error) if rec.error else ""})
         statuses = diagnostics.mode_statuses(prefix, eng.margins, eng.config["stability.tolerance"])
         statuses.append(diagnostics.simulator_status(prefix, reasons, self.paused, values))
-        self._publish(self.pub_diagnostics, self.topics["diagnostics"], diagnostics.array(now, statuses), now, send)
+        self._publish(self.pub_diagnostics, self.topics["diagnostics"], diagnostics.array(now, statuses), now, send,
+                      record)

@@ -25,6 +25,7 @@ restarts at 0).
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import threading
@@ -96,13 +97,22 @@ class SimNode(FrameSinks, Node):
 
     def __init__(self, *, context=None, recorder_factory=None, **kwargs):
         super().__init__(NODE_NAME, context=context, **kwargs)
+        self.viz = self.recorder = self.outbox = None
         try:
-            initial = self._declare_parameters()
-            self.engine = Engine(initial)  # raises ParameterError for a bad params file: fail at start
-            self.viz = self._start_foxglove(initial["viz.foxglove_port"])
-        except ParameterError:
-            Node.destroy_node(self)
+            self._start(recorder_factory)
+        except BaseException:  # a bad parameter, an unwritable recording, a port in use: nothing left running
+            self._abort_start()
             raise
+        self._stop = threading.Event()
+        self.loop_error: BaseException | None = None
+        self._loop = threading.Thread(target=self._run_loop, name="ftrm-physics", daemon=True)
+        self._loop.start()
+
+    def _start(self, recorder_factory) -> None:
+        """Everything before the physics thread starts; raises for a bad start-up configuration."""
+        initial = self._declare_parameters()
+        self.engine = Engine(initial)  # raises ParameterError for a bad params file: fail at start
+        self.viz = self._start_foxglove(initial["viz.foxglove_port"])
         self._dt_ns = int(round(self.engine.dt * 1e9))
         self.done = False
         # Queued by the executor's callbacks, taken by the physics thread at a step boundary.
@@ -128,7 +138,6 @@ class SimNode(FrameSinks, Node):
         self._first_step_wall: float | None = None  # monotonic time of the first and last block
         self._last_step_wall: float | None = None
         self._close_recording_s = 0.0
-        self.recorder = None
         path = initial["record.path"]
         if path:
             self.recorder = (recorder_factory or self._default_recorder)(path)
@@ -147,10 +156,14 @@ class SimNode(FrameSinks, Node):
         self._last_tick = self._anchor_wall  # the run's wall time counts from the anchor
         self._publish_margins()
         self.get_logger().info(self._banner())
-        self._stop = threading.Event()
-        self.loop_error: BaseException | None = None
-        self._loop = threading.Thread(target=self._run_loop, name="ftrm-physics", daemon=True)
-        self._loop.start()
+
+    def _abort_start(self) -> None:
+        """Undo a failed start: the Foxglove server, the recording, the publisher thread, the node."""
+        for part in (self.viz, self.recorder, self.outbox):
+            if part is not None:
+                with contextlib.suppress(Exception):
+                    part.close()
+        Node.destroy_node(self)
 
     # -- set-up -------------------------------------------------------------------------------
     def _declare_parameters(self) -> dict[str, Any]:
@@ -193,7 +206,8 @@ class SimNode(FrameSinks, Node):
         """rclpy's check, with a reason that names the parameter and the closest valid name (rclpy
         6-7 lists none: ``Invalid access to undeclared parameter(s): []``)."""
         for p in parameter_list:
-            if isinstance(p, RclpyParameter) and not self.has_parameter(p.name):
+            if isinstance(p, RclpyParameter) and not self.has_parameter(p.name) \
+                    and not getattr(self, "_allow_undeclared_parameters", False):
                 raise params.UndeclaredParameter(p.name, p.value)
         super()._check_undeclared_parameters(parameter_list)
 
@@ -219,7 +233,7 @@ class SimNode(FrameSinks, Node):
         self.pub_deflection, self.pub_position, self.pub_joints = p["deflection"], p["position"], p["joints"]
         self.pub_modes, self.pub_margins, self.pub_diagnostics = p["modes"], p["margins"], p["diagnostics"]
         self.pub_marker = p["marker"]
-        # /clock is advertised only while it is published (sim.publish_clock, default on).
+        # /clock is advertised once it is on (sim.publish_clock, default on), then kept.
         self.pub_clock = None
         self.topics["clock"] = self.resolve_topic_name(BY_ROLE["clock"].name)
         if self.engine.config["sim.publish_clock"]:
@@ -322,6 +336,8 @@ class SimNode(FrameSinks, Node):
                     except ParameterError as err:
                         raise params.reword(err, changes) from None
                     self._queued_params.update(changes)
+            if changes.get("sim.publish_clock"):
+                self._clock_publisher()  # here, on the executor's thread, before the change applies
         except ParameterError as err:
             self.get_logger().warning(f"rejected parameters: {err}", throttle_duration_sec=1.0)
             return SetParametersResult(successful=False, reason=str(err))
@@ -424,8 +440,7 @@ class SimNode(FrameSinks, Node):
                     moved = True
                 if any(n.startswith(("disturbance.", "stability.")) for n in changes):
                     self._publish_margins()
-                if changes.get("sim.publish_clock"):
-                    self._clock_publisher()
+
         if after.reset_error is not None:
             self.get_logger().error(f"reset failed, state kept: {after.reset_error} (the pending value stays "
                                     "pending: set it again to a value that builds)")
@@ -473,7 +488,7 @@ class SimNode(FrameSinks, Node):
             self._apply_boundary()  # parameters, reset and resume still apply while paused
             if self.paused and now - self._paused_report_wall >= 1.0 / DIAGNOSTICS_RATE_HZ:
                 self._paused_report_wall = now  # diagnostics go on at 1 Hz of wall time, "paused"
-                self._publish_diagnostics(self.now_ns, self.engine.tip_deflection)
+                self._publish_diagnostics(self.now_ns, self.engine.tip_deflection, record=False)
             if self.outbox.pending:
                 self.outbox.kick()
             return 0.01

@@ -57,7 +57,7 @@ def check_overrides(overrides: dict[str, Any]) -> list[str]:
     return the other unknown names (not the node's: to be warned about once)."""
     foreign = []
     for name, value in sorted(overrides.items()):
-        if name in SPEC_BY_NAME or name in ROS_PARAMETERS or name.startswith("qos_overrides."):
+        if name in SPEC_BY_NAME or name in ROS_PARAMETERS:
             continue
         if name.split(".")[0] in OWN_PREFIXES:
             raise unknown(name, value)

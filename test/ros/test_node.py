@@ -284,9 +284,10 @@ def test_reset_applies_pending_beam_values_and_pause_stops_time(ros):
     # simulation clock stays where it was (it keeps running across reset, without a jump).
     reply = call_service(probe.create_client(Trigger, "/reset"), Trigger.Request(), 30)
     assert reply.success and "beam.length" in reply.message
-    ros.wait_for(lambda: sim.engine.modal.beam.length == 0.5, timeout=30, what="reset applied")
-    assert sim.paused and sim.engine.step_index == 0 and sim.engine.time == 0.0
-    assert sim.now_ns == frozen_ns
+    # The physics thread applies the reset in parts (model, state, clock offset): wait for all.
+    ros.wait_for(lambda: sim.engine.modal.beam.length == 0.5 and sim.engine.step_index == 0
+                 and sim.now_ns == frozen_ns, timeout=30, what="reset applied (model, state and clock)")
+    assert sim.paused and sim.engine.time == 0.0
     m = build_modal_model(BeamParams(length=0.5), ModelParams(num_modes=5))
     np.testing.assert_allclose(sim.engine.modal.omega, m.omega)
     before = len(tip.messages)

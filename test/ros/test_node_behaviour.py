@@ -294,7 +294,9 @@ def test_live_publish_rate_change_changes_the_stamp_spacing(ros):
     set_params(probe, {"sim.publish_rate": 250.0})  # while running
     ros.wait_for(lambda: sim.engine.config["sim.publish_rate"] == 250.0, TIMEOUT, what="rate applied")
     count = len(tip.messages)
-    ros.wait_for(lambda: len(tip.messages) >= count + 60, TIMEOUT, tip.event, "60 tip deflections at 250 Hz")
+    # 61: the first message of the new schedule is counted as an old one when its gap happens to
+    # be the old period (e.g. steps 210 -> 220, on both grids).
+    ros.wait_for(lambda: len(tip.messages) >= count + 61, TIMEOUT, tip.event, "61 tip deflections at 250 Hz")
     stamps = np.array([ns_of(m.header.stamp) for m in tip.messages])
     gaps = np.diff(stamps)
     first_new = int(np.argmax(gaps != 10 * DT_NS))  # first gap that is not the old period

@@ -100,12 +100,12 @@ def test_sweep_on_a_dask_scheduler_and_two_workers_equals_serial(cluster, tmp_pa
     text = out.read_text(encoding="utf-8")
     assert text == (tmp_path / "serial.csv").read_text(encoding="utf-8")  # every digit
     assert len(text.splitlines()) == 1 + 4 and ",disturbance.frequency," in text.splitlines()[0]
-    # The two workers did the runs: four distinct chunk tasks between them, each worker some.
+    # The cluster's workers did the runs: four distinct chunk tasks between them (the scheduler may
+    # give all four to one worker, so how they are shared is not asserted).
     done = executed_chunks(client)
     assert len(done) == 2, done
     assert sum(len(keys) for keys in done.values()) == CHUNKS
     assert len(set().union(*done.values())) == CHUNKS
-    assert all(keys for keys in done.values()), done
 
 
 def free_port() -> int:

@@ -51,11 +51,20 @@ def test_behind_schedule_warns_only_beyond_the_threshold_and_never_while_paused(
 
 def test_shedding_and_failures_are_reported_from_their_counters():
     health = Health()
-    health.update(sample(dropped_publications=5))  # before the first report: a baseline, not news
+    assert health.update(sample(dropped_publications=5)) == [SHED]  # counters start at zero
+    for _ in range(HOLD_REPORTS - 1):
+        assert health.update(sample(dropped_publications=5)) == [SHED]  # held
     assert health.update(sample(dropped_publications=5)) == []
     assert health.update(sample(dropped_publications=9)) == [SHED]
     failing = health.update(sample(dropped_publications=9, failed_publications=1, last_error="boom"))
     assert failing == [SHED, "publishing failed: boom"]
+
+
+def test_a_pause_ends_a_held_falling_behind_and_is_never_late_itself():
+    health = Health()
+    assert health.update(sample(lost_real_time_s=0.4)) == [LATE]
+    assert health.update(sample(lost_real_time_s=0.4, paused=True, lag_s=3.0)) == []
+    assert health.update(sample(lost_real_time_s=0.4)) == []  # resumed, nothing new
 
 
 def test_large_deflection_is_a_state_shown_exactly_while_it_lasts():

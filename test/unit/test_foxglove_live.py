@@ -15,6 +15,7 @@ import importlib
 import json
 import re
 import struct
+import time
 from pathlib import Path
 
 import numpy as np
@@ -59,12 +60,18 @@ async def recv_data(ws) -> tuple[int, int, bytes]:
             return sub_id, stamp, frame[13:]
 
 
-async def recv_time(ws) -> int:
-    """The next time frame's timestamp (opcode 0x02); other frames skipped."""
-    while True:
+async def recv_data_and_time(ws) -> tuple[tuple[int, int, bytes], int]:
+    """The next message-data frame and the next time frame (opcode 0x02), in whichever order the
+    server sends them (the SDK queues data per client but broadcasts time at once)."""
+    data, stamp = None, None
+    while data is None or stamp is None:
         frame = await asyncio.wait_for(ws.recv(), TIMEOUT)
-        if isinstance(frame, bytes) and frame[0] == 0x02:
-            return struct.unpack_from("<Q", frame, 1)[0]
+        if isinstance(frame, bytes) and frame[0] == 0x01 and data is None:
+            sub_id, at = struct.unpack_from("<IQ", frame, 1)
+            data = (sub_id, at, frame[13:])
+        elif isinstance(frame, bytes) and frame[0] == 0x02 and stamp is None:
+            stamp = struct.unpack_from("<Q", frame, 1)[0]
+    return data, stamp
 
 
 async def handshake(ws, topics: set[str]) -> dict[str, dict]:
@@ -111,7 +118,7 @@ def test_a_client_gets_the_advertised_schema_and_the_written_bytes_at_their_log_
             assert live.has_subscribers(DEFLECTION) and live.has_subscribers()
             assert not live.has_subscribers(JOINTS)
             live.write(DEFLECTION, serialize_message(sent), log_time)
-            return channel["schema"], await recv_data(ws), await recv_time(ws)
+            return channel["schema"], *(await recv_data_and_time(ws))
 
     schema, (sub_id, stamp, payload), server_time = asyncio.run(scenario())
     assert (sub_id, stamp) == (7, log_time)
@@ -186,12 +193,21 @@ def test_after_close_connections_are_refused_and_writes_are_no_ops():
     live.close()  # idempotent
     assert live.port == port
 
-    async def connect():
-        async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], open_timeout=TIMEOUT):
-            pass
+    async def connect() -> str:
+        try:
+            async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], open_timeout=TIMEOUT):
+                return "open"
+        except ConnectionRefusedError:
+            return "refused"
+        except (websockets.exceptions.WebSocketException, OSError):
+            return "closing"  # the SDK's listener thread was still winding down: try again
 
-    with pytest.raises(ConnectionRefusedError):
-        asyncio.run(connect())
+    # The server's threads stop asynchronously: never a handshake again, and soon refused.
+    deadline = time.monotonic() + TIMEOUT
+    outcome = asyncio.run(connect())
+    while outcome == "closing" and time.monotonic() < deadline:
+        outcome = asyncio.run(connect())
+    assert outcome == "refused", f"after close() a connection was {outcome}"
     live.write(DEFLECTION, serialize_message(deflection_msg(0, 1, 0.0, 0.0, 0.0)), 1)
     assert live.write_rows(DEFLECTION, cdr.vector3_stamped([1], [0.0], [0.0], [0.0], "stage"), [1]) == 0
     assert not live.has_subscribers()
