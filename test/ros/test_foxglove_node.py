@@ -79,3 +79,16 @@ def test_a_port_in_use_refuses_the_parameter(ros):
         with pytest.raises(ParameterError, match=rf"viz\.foxglove_port = {port} is not allowed: cannot start the "
                                                  rf"Foxglove server on 127\.0\.0\.1:{port}"):
             start_sim(ros, **{"viz.foxglove_port": port})
+
+
+def test_a_failed_start_releases_the_foxglove_port(ros, tmp_path):
+    """The recording cannot be created (the file exists): the node refuses to start, and the
+    Foxglove server it had opened is closed again, so the port can be taken at once."""
+    existing = tmp_path / "taken.mcap"
+    existing.write_bytes(b"keep me")
+    port = free_port()
+    with pytest.raises(FileExistsError, match="taken.mcap"):
+        start_sim(ros, **{"viz.foxglove_port": port, "record.path": str(existing)})
+    assert existing.read_bytes() == b"keep me"
+    sim = start_sim(ros, **{"viz.foxglove_port": port})
+    assert sim.viz is not None and sim.viz.port == port
