@@ -85,14 +85,24 @@ class RosHarness:
         self.context.try_shutdown()
 
 
-def call_service(client, request, timeout=10.0):
-    """Call a service from the test thread while the harness's executor spins; return the reply."""
+def call_service(client, request, timeout=10.0, idempotent=False):
+    """Call a service from the test thread while the harness's executor spins; return the reply.
+
+    ``wait_for_service`` sees the server's request reader only: a reply sent before the server
+    has matched this client's reply reader is lost (DDS discovery of a fresh client). So an
+    ``idempotent`` call (a query) is repeated every 3 s until a reply comes, within ``timeout``;
+    any other is sent once."""
     assert client.wait_for_service(timeout_sec=timeout), f"service {client.srv_name} not available"
-    future = client.call_async(request)
-    done = threading.Event()
-    future.add_done_callback(lambda _: done.set())
-    assert done.wait(timeout), f"no reply from {client.srv_name}"
-    return future.result()
+    deadline = time.monotonic() + timeout
+    while True:
+        future = client.call_async(request)
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        remaining = deadline - time.monotonic()
+        if done.wait(min(3.0, remaining) if idempotent else remaining):
+            return future.result()
+        client.remove_pending_request(future)
+        assert idempotent and time.monotonic() < deadline, f"no reply from {client.srv_name}"
 
 
 def start_sim(ros, **params):

@@ -458,7 +458,8 @@ class PlayerClient:
         from std_srvs.srv import Empty, Trigger
         if service in self.empty:
             return call_service(self.empty[service], Empty.Request(), timeout=30)
-        return call_service(self.trigger[service], Trigger.Request(), timeout=30)
+        # is_paused is a query: repeated until the first reply (a fresh client's discovery).
+        return call_service(self.trigger[service], Trigger.Request(), timeout=30, idempotent=service == "is_paused")
 
     def set_param(self, name, value):
         from rcl_interfaces.srv import SetParameters
