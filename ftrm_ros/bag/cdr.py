@@ -51,6 +51,7 @@ elements to 8. These encoders end at the last field, as the CDR stream does.
 """
 from __future__ import annotations
 
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -61,10 +62,15 @@ __all__ = [
     "ENCAPSULATION_HEADER",
     "MAX_STAMP_NS",
     "clock",
+    "clock_row",
     "float64_multiarray",
+    "float64_multiarray_row",
     "joint_state",
+    "joint_state_row",
     "point_stamped",
+    "point_stamped_row",
     "vector3_stamped",
+    "vector3_stamped_row",
 ]
 
 #: XCDR1 ``CDR_LE`` representation id (00 01) and zero options.
@@ -313,3 +319,83 @@ def clock(stamp_ns) -> np.ndarray:
     uint8."""
     sec, nanosec = _stamps(stamp_ns, "Clock clock")
     return _fill(_clock_layout(), sec.shape[0], sec=sec, nanosec=nanosec)
+
+
+# --------------------------------------------------------------------------------------------
+# One message: the same bytes without numpy's per-call overhead (a real-time block of one step)
+# --------------------------------------------------------------------------------------------
+
+_STRUCT_CODE = {"i4": "i", "u4": "I", "f8": "d"}
+
+
+class _Packer:
+    """One message of a layout: its template and a ``struct.Struct`` per variable field, packed
+    at the field's offset (tens of µs of numpy calls per message become ~2 µs)."""
+
+    def __init__(self, layout: _Layout):
+        self.template = layout.template.tobytes()
+        self.fields = {}
+        for name, (dtype, offset) in layout.dtype.fields.items():
+            count = int(np.prod(dtype.shape)) if dtype.shape else 1
+            self.fields[name] = (struct.Struct("<" + _STRUCT_CODE[dtype.base.str[1:]] * count), offset)
+
+    def pack(self, **values) -> np.ndarray:
+        buf = bytearray(self.template)
+        for name, args in values.items():
+            packer, offset = self.fields[name]
+            packer.pack_into(buf, offset, *args)
+        return np.frombuffer(bytes(buf), dtype=np.uint8).reshape(1, -1)
+
+
+@lru_cache(maxsize=256)
+def _packer(kind: str, *key) -> _Packer:
+    """The packer of the layout ``kind`` with the constant part ``key`` (cached by the same key)."""
+    layouts = {"vector3": _header_vector3_layout, "joints": _joint_state_layout,
+               "multiarray": _float64_multiarray_layout, "clock": _clock_layout}
+    return _Packer(layouts[kind](*key))
+
+
+def _stamp_one(stamp_ns: int, what: str) -> tuple[int, int]:
+    if not isinstance(stamp_ns, (int, np.integer)) or isinstance(stamp_ns, bool):
+        raise TypeError(f"{what}: stamp_ns must be integer nanoseconds, got {type(stamp_ns).__name__}")
+    if not 0 <= stamp_ns <= MAX_STAMP_NS:
+        raise ValueError(f"{what}: stamp_ns = {int(stamp_ns)} ns is out of range: builtin_interfaces/Time has "
+                         f"int32 sec, so a stamp must be 0 .. {MAX_STAMP_NS} ns (0 .. 2**31 s)")
+    return divmod(int(stamp_ns), _NS_PER_S)
+
+
+def vector3_stamped_row(stamp_ns: int, x: float, y: float, z: float, frame_id: str) -> np.ndarray:
+    """One :func:`vector3_stamped` message as a ``(1, size)`` uint8 row: the same bytes."""
+    sec, nanosec = _stamp_one(stamp_ns, "Vector3Stamped header.stamp")
+    return _packer("vector3", frame_id).pack(sec=(sec,), nanosec=(nanosec,), xyz=(x, y, z))
+
+
+def point_stamped_row(stamp_ns: int, x: float, y: float, z: float, frame_id: str) -> np.ndarray:
+    """One :func:`point_stamped` message as a ``(1, size)`` uint8 row: the same bytes."""
+    sec, nanosec = _stamp_one(stamp_ns, "PointStamped header.stamp")
+    return _packer("vector3", frame_id).pack(sec=(sec,), nanosec=(nanosec,), xyz=(x, y, z))
+
+
+def joint_state_row(stamp_ns: int, names: Sequence[str], position: Sequence[float] = (),
+                    velocity: Sequence[float] = (), effort: Sequence[float] = (), frame_id: str = "") -> np.ndarray:
+    """One :func:`joint_state` message as a ``(1, size)`` uint8 row: the same bytes."""
+    if isinstance(names, str):
+        raise TypeError("joint_state: names must be a sequence of str, not a str")
+    sec, nanosec = _stamp_one(stamp_ns, "JointState header.stamp")
+    columns = {"position": tuple(position), "velocity": tuple(velocity), "effort": tuple(effort)}
+    packer = _packer("joints", frame_id, tuple(names), tuple(len(c) for c in columns.values()))
+    return packer.pack(sec=(sec,), nanosec=(nanosec,), **{k: v for k, v in columns.items() if v})
+
+
+def float64_multiarray_row(data: Sequence[float], label: str) -> np.ndarray:
+    """One :func:`float64_multiarray` message (size = stride = n, offset 0) as a ``(1, size)``
+    uint8 row: the same bytes."""
+    values = tuple(data)
+    n = len(values)
+    return _packer("multiarray", label, n, n, 0, n).pack(**({"data": values} if n else {}))
+
+
+def clock_row(stamp_ns: int) -> np.ndarray:
+    """One :func:`clock` message as a ``(1, 12)`` uint8 row: the same bytes."""
+    sec, nanosec = _stamp_one(stamp_ns, "Clock clock")
+    return _packer("clock").pack(sec=(sec,), nanosec=(nanosec,))

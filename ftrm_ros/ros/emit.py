@@ -179,23 +179,41 @@ class FrameSinks:
         rows = np.flatnonzero(frame.steps % every == 0)
         if rows.size and any(wanted(pub) for pub in (self.pub_deflection, self.pub_position, self.pub_joints,
                                                      self.pub_modes)):
-            t, w, s = now[rows], frame.tip[rows], frame.stage_position[rows]
-            zeros = np.zeros(rows.size)
-            out += [(self.pub_deflection, self.topic_deflection, rows, cdr.vector3_stamped(t, zeros, w, zeros, "stage")),
-                    (self.pub_position, self.topic_position, rows,
-                     cdr.point_stamped(t, np.full(rows.size, self.engine.modal.beam.length), s + w, zeros, "world")),
-                    (self.pub_joints, self.topic_joints, rows,
-                     cdr.joint_state(t, ("stage",), s[:, None], frame.stage_velocity[rows][:, None],
-                                     frame.drive_force[rows][:, None])),
-                    (self.pub_modes, self.topic_modes, rows, cdr.float64_multiarray(frame.eta[rows], "mode"))]
+            encode = self._one_row if rows.size == 1 else self._rows
+            out += [(pub, topic, rows, data) for (pub, topic), data in zip(
+                ((self.pub_deflection, self.topic_deflection), (self.pub_position, self.topic_position),
+                 (self.pub_joints, self.topic_joints), (self.pub_modes, self.topic_modes)), encode(frame, rows, now))]
         config = self.engine.config
         if config["sim.publish_clock"] and self.pub_clock is not None:
             # On the continuous simulation clock (as the markers), so its spacing holds across a reset.
             period_ns = max(1, int(round(1.0 / (config["sim.clock_rate"] * self.engine.dt)))) * self._dt_ns
             ticks = np.flatnonzero(now % period_ns < self._dt_ns)
             if ticks.size and wanted(self.pub_clock):
-                out.append((self.pub_clock, self.topics["clock"], ticks, cdr.clock(now[ticks])))
+                data = cdr.clock_row(int(now[ticks[0]])) if ticks.size == 1 else cdr.clock(now[ticks])
+                out.append((self.pub_clock, self.topics["clock"], ticks, data))
         return out
+
+    def _rows(self, frame: Frame, rows: np.ndarray, now: np.ndarray) -> tuple:
+        """CDR rows of tip/deflection, tip/position, joint_states and modes at ``rows``, vectorised
+        (``ftrm_ros.bag.cdr``): what a block of many steps takes."""
+        t, w, s = now[rows], frame.tip[rows], frame.stage_position[rows]
+        zeros = np.zeros(rows.size)
+        return (cdr.vector3_stamped(t, zeros, w, zeros, "stage"),
+                cdr.point_stamped(t, np.full(rows.size, self.engine.modal.beam.length), s + w, zeros, "world"),
+                cdr.joint_state(t, ("stage",), s[:, None], frame.stage_velocity[rows][:, None],
+                                frame.drive_force[rows][:, None]),
+                cdr.float64_multiarray(frame.eta[rows], "mode"))
+
+    def _one_row(self, frame: Frame, rows: np.ndarray, now: np.ndarray) -> tuple:
+        """The same four messages for a single row (a real-time block of one publish period), packed
+        with ``struct`` instead of numpy: the same bytes, ~20× cheaper per message."""
+        r = int(rows[0])
+        t, w, s = int(now[r]), float(frame.tip[r]), float(frame.stage_position[r])
+        return (cdr.vector3_stamped_row(t, 0.0, w, 0.0, "stage"),
+                cdr.point_stamped_row(t, self.engine.modal.beam.length, s + w, 0.0, "world"),
+                cdr.joint_state_row(t, ("stage",), (s,), (float(frame.stage_velocity[r]),),
+                                    (float(frame.drive_force[r]),)),
+                cdr.float64_multiarray_row(frame.eta[r].tolist(), "mode"))
 
     def _publish_marker(self, now: int, eta: np.ndarray, stage_position: float, send: bool = True) -> None:
         eng = self.engine

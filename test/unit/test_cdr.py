@@ -428,3 +428,51 @@ def test_bad_inputs():
 def test_empty_batch():
     assert cdr.clock(np.array([], dtype=np.int64)).shape == (0, 12)
     assert cdr.vector3_stamped(np.array([], dtype=np.int64), [], [], [], "stage").shape[0] == 0
+
+
+# --------------------------------------------------------------------------------------------
+# One message at a time (the real-time path): rclpy's message and the vectorised bytes
+# --------------------------------------------------------------------------------------------
+
+@PROPERTY
+@given(stamp=stamps, frame_id=frame_ids, xyz=st.lists(doubles, min_size=3, max_size=3),
+       names=st.lists(frame_ids, min_size=1, max_size=3), data=st.data())
+def test_one_row_encoders_equal_rclpy_and_the_vectorised_bytes(stamp, frame_id, xyz, names, data):
+    x, y, z = xyz
+    header = Header(stamp=_time(stamp), frame_id=frame_id)
+    one = np.array([stamp], dtype=np.int64)
+    row = cdr.vector3_stamped_row(stamp, x, y, z, frame_id)
+    assert row.shape == (1, cdr.vector3_stamped(one, x, y, z, frame_id).shape[1]) and row.dtype == np.uint8
+    assert_matches_rclpy(row[0], Vector3Stamped(header=header, vector=Vector3(x=x, y=y, z=z)))
+    assert row.tobytes() == cdr.vector3_stamped(one, [x], [y], [z], frame_id).tobytes()
+    row = cdr.point_stamped_row(stamp, x, y, z, frame_id)
+    assert_matches_rclpy(row[0], PointStamped(header=header, point=Point(x=x, y=y, z=z)))
+    assert row.tobytes() == cdr.point_stamped(one, [x], [y], [z], frame_id).tobytes()
+    j = len(names)
+    position, velocity, effort = (data.draw(st.lists(doubles, min_size=j, max_size=j)) for _ in range(3))
+    row = cdr.joint_state_row(stamp, names, position, velocity, effort, frame_id=frame_id)
+    assert_matches_rclpy(row[0], JointState(header=header, name=names, position=position, velocity=velocity,
+                                            effort=effort))
+    assert row.tobytes() == cdr.joint_state(one, names, [position], [velocity], [effort], frame_id=frame_id).tobytes()
+    modes = data.draw(st.lists(doubles, min_size=0, max_size=8))
+    row = cdr.float64_multiarray_row(modes, frame_id)
+    layout = MultiArrayLayout(dim=[MultiArrayDimension(label=frame_id, size=len(modes), stride=len(modes))])
+    assert_matches_rclpy(row[0], Float64MultiArray(layout=layout, data=modes))
+    assert row.tobytes() == cdr.float64_multiarray(np.array([modes], dtype=np.float64).reshape(1, len(modes)),
+                                                   frame_id).tobytes()
+    row = cdr.clock_row(stamp)
+    assert_matches_rclpy(row[0], Clock(clock=_time(stamp)))
+    assert row.tobytes() == cdr.clock(one).tobytes()
+
+
+def test_one_row_encoders_refuse_what_the_vectorised_ones_refuse():
+    with pytest.raises(ValueError, match=r"Vector3Stamped header.stamp: stamp_ns = -1 ns is out of range"):
+        cdr.vector3_stamped_row(-1, 0.0, 0.0, 0.0, "stage")
+    with pytest.raises(ValueError, match=r"Clock clock: stamp_ns = 2147483648000000000 ns is out of range"):
+        cdr.clock_row(cdr.MAX_STAMP_NS + 1)
+    with pytest.raises(TypeError, match="stamp_ns must be integer nanoseconds, got float"):
+        cdr.point_stamped_row(1.5, 0.0, 0.0, 0.0, "world")
+    with pytest.raises(TypeError, match="names must be a sequence of str, not a str"):
+        cdr.joint_state_row(0, "stage", (1.0,))
+    with pytest.raises(ValueError, match="NUL"):
+        cdr.vector3_stamped_row(0, 0.0, 0.0, 0.0, "a\x00b")
