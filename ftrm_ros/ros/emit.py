@@ -3,9 +3,10 @@
 
 ``FrameSinks`` is the half of :class:`ftrm_ros.ros.node.SimNode` that consumes a
 :class:`ftrm_ros.sim.frames.Frame`: the high-rate topics become CDR rows for the whole block
-(``ftrm_ros.bag.cdr``) handed as one batch to the recorder and the live Foxglove server and, per
-message, to the DDS publishers (directly, or through the :class:`ftrm_ros.ros.outbox.Outbox`
-while the middleware stalls); the marker, margins and diagnostics are built at their own steps.
+(``ftrm_ros.bag.cdr``; one-row blocks, the real-time case, packed with ``struct``) handed as one
+batch to the recorder and, message by message in step order, to the DDS publishers (directly, or
+through the :class:`ftrm_ros.ros.outbox.Outbox` while the middleware stalls) and to a Foxglove
+client watching the topic; the marker, margins and diagnostics are built at their own steps.
 It is a mixin of the node (it reads the node's engine, publishers, recorder and counters), kept
 in its own file so that the node file holds set-up, callbacks and the loop only.
 """
@@ -27,6 +28,8 @@ from ftrm_ros.sim.frames import Frame
 MARKER_RATE_HZ = 30.0
 MARGINS_RATE_HZ = 10.0
 DIAGNOSTICS_RATE_HZ = 1.0
+#: The messages built at their own rate on the simulation clock, in the order they go out at one step.
+RARE_RATES_HZ = {"marker": MARKER_RATE_HZ, "margins": MARGINS_RATE_HZ, "diagnostics": DIAGNOSTICS_RATE_HZ}
 
 
 class FrameSinks:
@@ -84,11 +87,13 @@ class FrameSinks:
     def _rare_steps(self, now: np.ndarray) -> list[tuple[int, str]]:
         """(step in the frame, kind) of the markers, margins and diagnostics due in a block that
         anyone takes (``_takes``), in step order and, at one step, in that order."""
-        kinds = (("marker", self.pub_marker, MARKER_RATE_HZ), ("margins", self.pub_margins, MARGINS_RATE_HZ),
-                 ("diagnostics", self.pub_diagnostics, DIAGNOSTICS_RATE_HZ))
-        due = [(int(j), rank, kind) for rank, (kind, pub, rate) in enumerate(kinds) if self._takes(pub)
+        due = [(int(j), rank, kind) for rank, (kind, rate) in enumerate(RARE_RATES_HZ.items())
+               if self._takes(self._rare_publisher(kind))
                for j in np.flatnonzero(now % int(round(1e9 / rate)) < self._dt_ns)]
         return [(j, kind) for j, _, kind in sorted(due)]
+
+    def _rare_publisher(self, kind: str):
+        return {"marker": self.pub_marker, "margins": self.pub_margins, "diagnostics": self.pub_diagnostics}[kind]
 
     def _wait_for_recorder(self, count: int) -> None:
         """As fast as possible nothing may be lost: wait until the recorder's queue has room for
@@ -106,7 +111,7 @@ class FrameSinks:
         """Build and hand out one marker, margins or diagnostics message due at row ``j`` (taken:
         ``_rare_steps``; as fast as possible with nobody listening the latched margins still stay
         current: they are published whenever they change, ``_apply_boundary``)."""
-        pub = {"marker": self.pub_marker, "margins": self.pub_margins, "diagnostics": self.pub_diagnostics}[kind]
+        pub = self._rare_publisher(kind)
         send = self._realtime or pub.get_subscription_count() > 0
         if kind == "marker":
             self._publish_marker(now, frame.eta[j], float(frame.stage_position[j]), send)

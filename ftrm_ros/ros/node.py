@@ -7,8 +7,8 @@ the interface; the physics is all in ``ftrm_ros.model``.
 Real-time loop. A dedicated physics thread wakes at the wall time of each publish step (at least
 every 20 ms), works out how many steps of the fixed dt grid are due (simulated time =
 realtime_factor × wall time since the last anchor) and runs them in blocks of one publish period
-(``Engine.advance``), handing each block's frame to the sinks (``_emit``: DDS publishers and the
-recording); so the run is deterministic whatever the wake-up jitter, and a late wake-up catches up
+(``Engine.advance``), handing each block's frame to the sinks (``ftrm_ros.ros.emit``: DDS
+publishers, the recording, a Foxglove client); so the run is deterministic whatever the wake-up jitter, and a late wake-up catches up
 instead of drifting. One that had to catch up more than one publish period counts as an overrun;
 if the loop ever falls more than 0.25 s behind, the anchor is moved (real time is lost, counted,
 and reported) rather than bursting. With realtime_factor 0 it runs flat out, in blocks of
@@ -44,7 +44,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from ftrm_ros.bag.reader import message_class
 from ftrm_ros.model.errors import ParameterError
 from ftrm_ros.ros import diagnostics, params, realtime
-from ftrm_ros.ros.emit import DIAGNOSTICS_RATE_HZ, MARGINS_RATE_HZ, MARKER_RATE_HZ, FrameSinks
+from ftrm_ros.ros.emit import DIAGNOSTICS_RATE_HZ, RARE_RATES_HZ, FrameSinks
 from ftrm_ros.ros.messages import BeamMarker, descriptor, stamp
 from ftrm_ros.ros.outbox import Outbox
 from ftrm_ros.ros.topics import BY_ROLE, TOPICS
@@ -554,7 +554,7 @@ class SimNode(FrameSinks, Node):
         if room is not None:
             every = self._publish_every()
             clock_hz = eng.config["sim.clock_rate"] if eng.config["sim.publish_clock"] else 0.0
-            rare_per_step = (MARKER_RATE_HZ + MARGINS_RATE_HZ + DIAGNOSTICS_RATE_HZ + clock_hz) * eng.dt
+            rare_per_step = (sum(RARE_RATES_HZ.values()) + clock_hz) * eng.dt
             steps = min(steps, int((room // 2) / (4 / every + rare_per_step)))
         return max(1, steps)
 
