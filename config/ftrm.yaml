@@ -12,19 +12,26 @@
       density: 7850.0        # rho [kg/m^3]
       tip_mass: 0.0          # M_t [kg], end-effector (the paper leaves it out)
       damping_ratio: 0.0     # zeta, modal, all modes (the paper has none)
+      axis: "+x"             # the arm leaves the clamp along +x (a signed world axis)
+      thickness_axis: "+y"   # its flexible (thickness) direction; width plane = axis x thickness_axis
     model:
       num_modes: 5
       forcing: corrected     # corrected | paper (Eq. 16 as printed)
+      planes: thickness      # thickness (the paper's) | both (also the stiff width plane)
+      gravity: [0.0, 0.0, -9.81] # [m/s^2], world frame; write doubles (YAML lists must not mix ints)
     disturbance:
       amplitude: 0.001       # gamma [m]
       frequency: 15.0        # epsilon [rad/s]
       phase: 0.0             # [rad]
+      axis: "+y"             # world axis it shakes the carriage along (along beam.axis: parametric)
     stage:
+      joints: ["stage"]      # ["stage"] = the paper's single axis along y, or e.g. ["x", "y", "z"] (quoted)
       mass: 1.0              # m_s, slider mass [kg] (for the drive force)
       servo_bandwidth: 60.0  # [rad/s], stage servo for constant_velocity, hold and setpoint
       max_acceleration: 50.0 # [m/s^2], servo acceleration limit
     motion:
       profile: constant_acceleration  # constant_acceleration | constant_velocity | hold | setpoint
+      axis: "+y"             # the joint the constant profiles move (the other joints hold)
       acceleration: 0.1      # a [m/s^2]
       velocity: 0.01         # v [m/s]
     initial:

@@ -64,6 +64,8 @@ __all__ = [
     "clock",
     "clock_row",
     "float64_multiarray",
+    "float64_multiarray_dims",
+    "float64_multiarray_dims_row",
     "float64_multiarray_row",
     "joint_state",
     "joint_state_row",
@@ -195,6 +197,20 @@ def _float64_multiarray_layout(label: str, size: int, stride: int, data_offset: 
     return b.build()
 
 
+@lru_cache(maxsize=256)
+def _float64_multiarray_dims_layout(dims: tuple[tuple[str, int, int], ...], n: int) -> _Layout:
+    """A Float64MultiArray with several labelled dimensions (label, size, stride), data_offset 0."""
+    b = _LayoutBuilder()
+    b.uint32(len(dims), "length of layout.dim")
+    for i, (label, size, stride) in enumerate(dims):
+        b.string(label, f"layout.dim[{i}].label")
+        b.uint32(size, f"layout.dim[{i}].size")
+        b.uint32(stride, f"layout.dim[{i}].stride")
+    b.uint32(0, "layout.data_offset")
+    b.double_sequence("data", n)
+    return b.build()
+
+
 @lru_cache(maxsize=1)
 def _clock_layout() -> _Layout:
     b = _LayoutBuilder()
@@ -314,6 +330,17 @@ def float64_multiarray(data, label: str, *, size: int | None = None, stride: int
     return _fill(layout, n_messages, **({"data": values} if n else {}))
 
 
+def float64_multiarray_dims(data, dims: Sequence[tuple[str, int, int]]) -> np.ndarray:
+    """``std_msgs/msg/Float64MultiArray`` payloads with the labelled dimensions ``dims``
+    ((label, size, stride) each, row-major: e.g. ``(("plane", 2, 10), ("mode", 5, 5))``) and row i
+    of ``data`` (N, n) as ``data``. Returns ``(N, size)`` uint8."""
+    values = np.asarray(data, dtype=np.float64)
+    if values.ndim != 2:
+        raise ValueError(f"float64_multiarray_dims: data must be (N, n), got shape {values.shape}")
+    layout = _float64_multiarray_dims_layout(tuple((str(a), int(b), int(c)) for a, b, c in dims), values.shape[1])
+    return _fill(layout, values.shape[0], **({"data": values} if values.shape[1] else {}))
+
+
 def clock(stamp_ns) -> np.ndarray:
     """``rosgraph_msgs/msg/Clock`` payloads: ``clock`` from ``stamp_ns`` (N,). Returns ``(N, 12)``
     uint8."""
@@ -351,7 +378,8 @@ class _Packer:
 def _packer(kind: str, *key) -> _Packer:
     """The packer of the layout ``kind`` with the constant part ``key`` (cached by the same key)."""
     layouts = {"vector3": _header_vector3_layout, "joints": _joint_state_layout,
-               "multiarray": _float64_multiarray_layout, "clock": _clock_layout}
+               "multiarray": _float64_multiarray_layout, "dims": _float64_multiarray_dims_layout,
+               "clock": _clock_layout}
     return _Packer(layouts[kind](*key))
 
 
@@ -393,6 +421,13 @@ def float64_multiarray_row(data: Sequence[float], label: str) -> np.ndarray:
     values = tuple(data)
     n = len(values)
     return _packer("multiarray", label, n, n, 0, n).pack(**({"data": values} if n else {}))
+
+
+def float64_multiarray_dims_row(data: Sequence[float], dims: Sequence[tuple[str, int, int]]) -> np.ndarray:
+    """One :func:`float64_multiarray_dims` message as a ``(1, size)`` uint8 row: the same bytes."""
+    values = tuple(data)
+    key = tuple((str(a), int(b), int(c)) for a, b, c in dims)
+    return _packer("dims", key, len(values)).pack(**({"data": values} if values else {}))
 
 
 def clock_row(stamp_ns: int) -> np.ndarray:

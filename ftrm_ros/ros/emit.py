@@ -114,7 +114,7 @@ class FrameSinks:
         pub = self._rare_publisher(kind)
         send = self._realtime or pub.get_subscription_count() > 0
         if kind == "marker":
-            self._publish_marker(now, frame.eta[j], float(frame.stage_position[j]), send)
+            self._publish_marker(now, frame.carriage[j], [eta[j] for eta in frame.plane_eta], send)
         elif kind == "margins":
             self._publish_margins(now, send)
         else:
@@ -198,35 +198,52 @@ class FrameSinks:
                 out.append((self.pub_clock, self.topics["clock"], ticks, data))
         return out
 
+    def _modes_dims(self) -> tuple | None:
+        """The labelled layout of ``modes`` and ``stability/margins`` with two planes (None: one
+        plane, the paper's one-dimensional ``mode`` layout)."""
+        planes = self.engine.planes
+        if len(planes) == 1:
+            return None
+        n = planes[0].modal.num_modes
+        return (("plane", len(planes), len(planes) * n), ("mode", n, n))
+
     def _rows(self, frame: Frame, rows: np.ndarray, now: np.ndarray) -> tuple:
         """CDR rows of tip/deflection, tip/position, joint_states and modes at ``rows``, vectorised
         (``ftrm_ros.bag.cdr``): what a block of many steps takes."""
-        t, w, s = now[rows], frame.tip[rows], frame.stage_position[rows]
-        zeros = np.zeros(rows.size)
-        return (cdr.vector3_stamped(t, zeros, w, zeros, "stage"),
-                cdr.point_stamped(t, np.full(rows.size, self.engine.modal.beam.length), s + w, zeros, "world"),
-                cdr.joint_state(t, ("stage",), s[:, None], frame.stage_velocity[rows][:, None],
-                                frame.drive_force[rows][:, None]),
-                cdr.float64_multiarray(frame.eta[rows], "mode"))
+        t, d, p = now[rows], frame.deflection[rows], frame.tip_position[rows]
+        dims = self._modes_dims()
+        eta = frame.eta[rows] if dims is None else np.concatenate([e[rows] for e in frame.plane_eta], axis=1)
+        return (cdr.vector3_stamped(t, d[:, 0], d[:, 1], d[:, 2], "stage"),
+                cdr.point_stamped(t, p[:, 0], p[:, 1], p[:, 2], "world"),
+                cdr.joint_state(t, self.engine.geometry.joints, frame.joint_position[rows], frame.joint_velocity[rows],
+                                frame.joint_effort[rows]),
+                cdr.float64_multiarray(eta, "mode") if dims is None else cdr.float64_multiarray_dims(eta, dims))
 
     def _one_row(self, frame: Frame, rows: np.ndarray, now: np.ndarray) -> tuple:
         """The same four messages for a single row (a real-time block of one publish period), packed
         with ``struct`` instead of numpy: the same bytes, ~20× cheaper per message."""
         r = int(rows[0])
-        t, w, s = int(now[r]), float(frame.tip[r]), float(frame.stage_position[r])
-        return (cdr.vector3_stamped_row(t, 0.0, w, 0.0, "stage"),
-                cdr.point_stamped_row(t, self.engine.modal.beam.length, s + w, 0.0, "world"),
-                cdr.joint_state_row(t, ("stage",), (s,), (float(frame.stage_velocity[r]),),
-                                    (float(frame.drive_force[r]),)),
-                cdr.float64_multiarray_row(frame.eta[r].tolist(), "mode"))
+        t = int(now[r])
+        d, p = frame.deflection[r].tolist(), frame.tip_position[r].tolist()
+        dims = self._modes_dims()
+        eta = frame.eta[r].tolist() if dims is None else [x for e in frame.plane_eta for x in e[r].tolist()]
+        return (cdr.vector3_stamped_row(t, *d, "stage"),
+                cdr.point_stamped_row(t, *p, "world"),
+                cdr.joint_state_row(t, self.engine.geometry.joints, frame.joint_position[r].tolist(),
+                                    frame.joint_velocity[r].tolist(), frame.joint_effort[r].tolist()),
+                cdr.float64_multiarray_row(eta, "mode") if dims is None else cdr.float64_multiarray_dims_row(eta, dims))
 
-    def _publish_marker(self, now: int, eta: np.ndarray, stage_position: float, send: bool = True) -> None:
+    def _publish_marker(self, now: int, carriage: np.ndarray, plane_eta: list, send: bool = True) -> None:
         eng = self.engine
-        marker = self._marker.message(eng.modal, eng.margins_version, now, eta, stage_position)
+        marker = self._marker.message(eng, eng.margins_version, now, carriage, plane_eta)
         self._publish(self.pub_marker, self.pub_marker.topic_name, marker, now, send)
 
     def _publish_margins(self, at_ns: int | None = None, send: bool = True) -> None:
-        msg = multiarray(self.engine.margins.margin, "mode")
+        dims = self._modes_dims()
+        if dims is None:
+            msg = multiarray(self.engine.margins.margin, "mode")
+        else:
+            msg = multiarray(np.concatenate([p.margins.margin for p in self.engine.planes]), dims=dims)
         self._publish(self.pub_margins, self.pub_margins.topic_name, msg, at_ns, send)
 
     def _lag_s(self) -> float:

@@ -38,29 +38,38 @@ def descriptor(spec) -> ParameterDescriptor:
     return desc
 
 
-def multiarray(values: np.ndarray, label: str) -> Float64MultiArray:
-    """A one-dimensional ``Float64MultiArray`` whose dimension is labelled ``label``."""
+def multiarray(values: np.ndarray, label: str = "", dims: tuple | None = None) -> Float64MultiArray:
+    """A one-dimensional ``Float64MultiArray`` whose dimension is labelled ``label``, or one with
+    the labelled dimensions ``dims`` ((label, size, stride) each, row-major)."""
     msg = Float64MultiArray()
     n = int(values.size)
-    msg.layout.dim = [MultiArrayDimension(label=label, size=n, stride=n)]
+    if dims is None:
+        dims = ((label, n, n),)
+    msg.layout.dim = [MultiArrayDimension(label=a, size=int(b), stride=int(c)) for a, b, c in dims]
     msg.data = values.astype(float).tolist()
     return msg
 
 
 class BeamMarker:
-    """The arm as a ``LINE_STRIP`` of ``MARKER_POINTS`` points in frame ``world``: x along the
-    beam, y = stage position + w(x) = s + Σ φ_n(x)/φ_n(L)·η_n (the modes' shape ratios).
+    """The arm as a ``LINE_STRIP`` of ``MARKER_POINTS`` points in frame ``world``: the carriage
+    position r, plus x along the beam axis e_a, plus each simulated plane's deflection
+    w_p(x) = Σ φ_n(x)/φ_n(L)·η_pn (the modes' shape ratios) along its direction e_p. In the default
+    configuration: x along the beam, y = s + w(x), z = 0.
 
     Built once per model (``version`` changes when the model does); each call refills the stamp
-    and the points' y."""
+    and the points."""
 
     def __init__(self):
         self._version = None
 
-    def message(self, modal, version, now_ns: int, eta: np.ndarray, stage_position: float) -> Marker:
+    def message(self, engine, version, now_ns: int, carriage, plane_eta) -> Marker:
+        """``carriage`` (3,) the carriage's world position, ``plane_eta`` each plane's η (n,)."""
         if self._version != version:
-            x = np.linspace(0.0, modal.beam.length, MARKER_POINTS)
-            self._shape = modal.shape_ratio(x)  # (n, points)
+            length = engine.modal.beam.length
+            x = np.linspace(0.0, length, MARKER_POINTS)
+            self._shapes = [plane.modal.shape_ratio(x) for plane in engine.planes]  # (n, points) each
+            self._along = np.outer(x, engine.geometry.axis.vector)  # (points, 3)
+            self._directions = [plane.direction for plane in engine.planes]
             marker = Marker()
             marker.header.frame_id = "world"
             marker.ns, marker.id = "ftrm_beam", 0
@@ -68,10 +77,13 @@ class BeamMarker:
             marker.pose.orientation.w = 1.0
             marker.scale.x = 0.005
             marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.2, 0.6, 1.0, 1.0
-            marker.points = [Point(x=float(xi), y=0.0, z=0.0) for xi in x]
+            marker.points = [Point(x=0.0, y=0.0, z=0.0) for _ in x]
             self._marker, self._version = marker, version
         marker = self._marker
         marker.header.stamp = stamp(now_ns)
-        for point, wi in zip(marker.points, (stage_position + self._shape.T @ eta).tolist()):
-            point.y = wi
+        xyz = self._along + np.asarray(carriage, dtype=float)[None, :]
+        for shape, direction, eta in zip(self._shapes, self._directions, plane_eta):
+            xyz[:, direction.index] += direction.sign * (shape.T @ eta)
+        for point, (px, py, pz) in zip(marker.points, xyz.tolist()):
+            point.x, point.y, point.z = px, py, pz
         return marker

@@ -362,7 +362,7 @@ class SimNode(FrameSinks, Node):
     def _queue_reference(self, kind: str, msg) -> None:
         """Validate now (reject with a reason), apply at the next step boundary (newest wins)."""
         try:
-            ref = reference_from_message(kind, msg)
+            ref = reference_from_message(kind, msg, self.engine.geometry.joints)
         except InputError as err:
             self._reject(f"stage/{kind}", err)
             return

@@ -31,19 +31,31 @@ from typing import Any
 import numpy as np
 
 from ftrm_ros.model.errors import ParameterError
-from ftrm_ros.model.modes import ModalModel
-from ftrm_ros.model.simulate import InitialConditions
-from ftrm_ros.model.stability import ModeMargins, is_large_deflection, margins
-from ftrm_ros.model.stepper import ModalStepper
-from ftrm_ros.model.streaming import ModalStream
-from ftrm_ros.sim.factory import modal_model
+from ftrm_ros.model.stability import is_large_deflection
 from ftrm_ros.sim.frames import Boundary, Frame
+from ftrm_ros.sim.geometry import Geometry, geometry
 from ftrm_ros.sim.parameters import SPEC_BY_NAME, validate
+from ftrm_ros.sim.planes import (
+    acceleration_of,
+    build_plane,
+    check_buckling,
+    initial_state,
+    make_stream,
+    set_harmonics,
+    transverse_input,
+)
 from ftrm_ros.sim.reference import Reference
 
 
 class Engine:
-    """Steps the FTRM on a fixed dt grid; all physics from ``ftrm_ros.model``."""
+    """Steps the FTRM on a fixed dt grid; all physics from ``ftrm_ros.model``.
+
+    Joint j of ``stage.joints`` has its commanded motion (s0_j, ṡ0_j); the carriage moves by their
+    sum along the joints' axes plus the disturbance along ``disturbance.axis``
+    (``ftrm_ros.sim.geometry``). Each bending plane is stepped by ``ftrm_ros.sim.planes``. The
+    single-joint names (``stage_position0``, ``stepper``, ``modal``, ``margins``, ``state``) are the
+    first joint's and the thickness plane's: the paper's engine in the default configuration.
+    """
 
     def __init__(self, config: dict[str, Any] | None = None):
         self.config = validate(config or {})
@@ -51,17 +63,46 @@ class Engine:
         self.reset()
 
     # -- configuration -------------------------------------------------------------------------
-    def _build(self, config: dict[str, Any]) -> tuple[ModalModel, ModalStepper, ModeMargins, tuple]:
-        """Model, stepper, margins and harmonics for ``config`` (no state is touched)."""
-        modal = modal_model(config)
-        return (modal, *self._build_stepper(modal, config))
+    def _build(self, config: dict[str, Any]) -> tuple:
+        """Geometry and planes for ``config`` (no state is touched); refuses a buckled arm."""
+        geo = geometry(config)
+        built = [build_plane(config, geo, plane) for plane in geo.planes]
+        check_buckling(built, self._constant_axial(config, geo), *self._axial_culprit(config, geo))
+        return geo, built
 
     @staticmethod
-    def _build_stepper(modal: ModalModel, c: dict[str, Any], phase_offset: float = 0.0
-                       ) -> tuple[ModalStepper, ModeMargins, tuple]:
-        harmonics = ((c["disturbance.amplitude"], c["disturbance.frequency"], c["disturbance.phase"] + phase_offset),)
-        stepper = ModalStepper(modal.omega, modal.zeta, modal.tip_participation, c["sim.dt"], harmonics)
-        return stepper, margins(modal, harmonics, c["stability.criterion"], c["stability.tolerance"]), harmonics
+    def _constant_axial(config: dict[str, Any], geo: Geometry) -> float:
+        """a_ax while the stage follows a constant acceleration (or rests): g·e_a − a·(e_j·e_a)."""
+        axial = geo.static_axial
+        if config["motion.profile"] == "constant_acceleration":
+            for j, sign in geo.joints_along(geo.axis):
+                if j == geo.motion_joint:
+                    axial -= sign * geo.motion_sign * config["motion.acceleration"]
+        return axial
+
+    @staticmethod
+    def _axial_culprit(config: dict[str, Any], geo: Geometry) -> tuple[str, Any]:
+        if geo.static_axial < 0.0:
+            return "beam.axis", config["beam.axis"]
+        return "motion.acceleration", config["motion.acceleration"]
+
+    def _rebuild_harmonics(self, config: dict[str, Any]) -> None:
+        """A live change of the disturbance: new harmonics and margins per plane, same models."""
+        self.planes = [build_plane(config, self.geometry, p.name, self._phase_offset, p.modal, p.axial)
+                       for p in self.planes]
+        for plane, stream in zip(self.planes, self._streams):
+            set_harmonics(stream, plane)
+        self._legacy()
+        self.margins_version += 1
+
+    def _legacy(self) -> None:
+        """The single-plane names: the thickness plane's model, stepper, margins, harmonics."""
+        first = self.planes[0]
+        self.modal, self.stepper, self.margins, self.harmonics = first.modal, first.stepper, first.margins, \
+            first.harmonics
+        self._stream = self._streams[0]
+        g, eps, phi = first.harmonics[0]
+        self.disturbance_harmonic = (self.config["disturbance.amplitude"], eps, phi)
 
     def check(self, changes: dict[str, Any], build: bool = False) -> dict[str, Any]:
         """Validate ``changes`` (raises ParameterError); returns the config they lead to at reset.
@@ -73,7 +114,7 @@ class Engine:
         """
         live = {n: v for n, v in changes.items() if SPEC_BY_NAME.get(n) and SPEC_BY_NAME[n].applies == "live"}
         try:
-            validate({**self.config, **live})
+            now = validate({**self.config, **live})
         except ParameterError as err:
             # Refused only because of the running dt while another waits for the reset: say so.
             dt = {**self._pending_reset, **changes}.get("sim.dt", self.config["sim.dt"])
@@ -83,6 +124,9 @@ class Engine:
                 raise err from None
             raise ParameterError(err.name, err.value, f"{err.allowed}; the live value applies now, "
                                                       f"sim.dt = {dt!r} only at the next reset") from None
+        if self.geometry.axial_loaded and {"motion.profile", "motion.acceleration", "motion.axis"} & set(live):
+            check_buckling(self.planes, self._constant_axial(now, self.geometry), "motion.acceleration",
+                           now["motion.acceleration"])
         candidate = validate({**self.config, **self._pending_reset, **changes})
         if build or any(SPEC_BY_NAME[n].applies == "reset" for n in changes):
             self._build(candidate)
@@ -100,15 +144,14 @@ class Engine:
             merged = dict(self.config)
             merged.update(live)
             config = validate(merged)
+            old_profile = self.config["motion.profile"]
             if any(n.startswith(("disturbance.", "stability.")) for n in live):
                 # A new ε keeps the disturbance's phase εt + φ continuous (s does not jump; ṡ changes by
                 # γ(ε_new − ε_old) cos θ):
                 # the engine adds (ε_old − ε_new) t to φ. γ or φ themselves change at once.
                 self._phase_offset += (self.config["disturbance.frequency"] - config["disturbance.frequency"]) * self.time
-                self.stepper, self.margins, self.harmonics = self._build_stepper(self.modal, config, self._phase_offset)
-                self._stream.set_stepper(self.stepper)
-                self.margins_version += 1
-            old_profile = self.config["motion.profile"]
+                self.config = config
+                self._rebuild_harmonics(config)
             self.config = config
             if config["motion.profile"] != old_profile:
                 self._enter_profile(config["motion.profile"])
@@ -124,129 +167,262 @@ class Engine:
         merged = dict(self.config)
         merged.update(self._pending_reset)
         c = validate(merged)
-        built = self._build(c)  # raises before anything changes
-        initial = InitialConditions(c["initial.tip_deflection"], c["initial.tip_velocity"])
+        geo, planes = self._build(c)  # raises before anything changes
         self.config, self._pending_reset = c, {}
-        self.modal, self.stepper, self.margins, self.harmonics = built
+        self.geometry, self.planes = geo, planes
         self.margins_version = getattr(self, "margins_version", 0) + 1
         self.dt = c["sim.dt"]
-        self._stream = ModalStream(self.stepper, initial.modal_state(self.modal))
+        static = geo.static_axial
+        self._streams = [make_stream(p, c, static, initial_state(p, c, static)) for p in planes]
+        self._legacy()
         self.step_index = 0
-        self.stage_position0 = 0.0
-        self.stage_velocity0 = c["motion.velocity"] if c["motion.profile"] == "constant_velocity" else 0.0
-        self.reference: Reference | None = None
-        self._hold_position = 0.0
+        joints = len(geo.joints)
+        self.joint_position0 = [0.0] * joints
+        self.joint_velocity0 = [0.0] * joints
+        if c["motion.profile"] == "constant_velocity":
+            self.joint_velocity0[geo.motion_joint] = c["motion.velocity"] * geo.motion_sign
+        self.references: list[Reference | None] = [None] * joints
+        self._hold = [0.0] * joints
         self._phase_offset = 0.0
         self.peak_tip_deflection = 0.0
 
+    # The first joint's names (the paper's stage).
+    @property
+    def stage_position0(self) -> float:
+        return self.joint_position0[0]
+
+    @stage_position0.setter
+    def stage_position0(self, value: float) -> None:
+        self.joint_position0[0] = value
+
+    @property
+    def stage_velocity0(self) -> float:
+        return self.joint_velocity0[0]
+
+    @stage_velocity0.setter
+    def stage_velocity0(self, value: float) -> None:
+        self.joint_velocity0[0] = value
+
+    @property
+    def reference(self) -> Reference | None:
+        return self.references[0]
+
     def _enter_profile(self, profile: str) -> None:
-        if profile == "hold":
-            self._hold_position = self.stage_position0
+        # Every joint holds where it is (the constant profiles' other joints, and hold itself).
+        self._hold = list(self.joint_position0)
         if profile == "setpoint":  # start from where the stage is, not from an input seen earlier
-            self.reference = Reference(np.array([self.time]), np.array([self.stage_position0]), None, None)
+            self.references = [Reference(np.array([self.time]), np.array([p]), None, None)
+                               for p in self.joint_position0]
 
     # -- inputs -------------------------------------------------------------------------------
-    def set_reference(self, reference: Reference) -> None:
+    def set_reference(self, reference: Reference | dict[int, Reference]) -> None:
         """Track ``reference`` (times relative to now) from the next step; only used while
         motion.profile is setpoint (selecting setpoint later starts from the current position).
 
-        A trajectory whose first point lies in the future is started from the stage's current
-        position (and velocity, when the trajectory has velocities), so the stage moves to it
-        along the trajectory's own interpolation instead of jumping.
+        ``reference`` is one joint's (the first: the paper's stage) or a ``{joint index:
+        Reference}`` of a multi-joint setpoint or trajectory (``reference_from_message``); joints
+        it does not name keep what they track. A trajectory whose first point lies in the future is
+        started from the joint's current position (and velocity, when the trajectory has
+        velocities), so the stage moves to it along the trajectory's own interpolation instead of
+        jumping.
         """
-        ref = reference.shifted(self.time)
-        if ref.times.size > 1 and ref.times[0] > self.time:
-            vel = None if ref.velocities is None else np.concatenate([[self.stage_velocity0], ref.velocities])
-            ref = Reference(np.concatenate([[self.time], ref.times]),
-                            np.concatenate([[self.stage_position0], ref.positions]), vel, None)
-        self.reference = ref
+        per_joint = reference if isinstance(reference, dict) else {0: reference}
+        for j, one in per_joint.items():
+            ref = one.shifted(self.time)
+            if ref.times.size > 1 and ref.times[0] > self.time:
+                vel = None if ref.velocities is None else np.concatenate([[self.joint_velocity0[j]], ref.velocities])
+                ref = Reference(np.concatenate([[self.time], ref.times]),
+                                np.concatenate([[self.joint_position0[j]], ref.positions]), vel, None)
+            self.references[j] = ref
 
     # -- stepping -----------------------------------------------------------------------------
     @property
     def time(self) -> float:
         return self.step_index * self.dt
 
-    def _servo(self, r: float, rd: float, rdd: float) -> float:
+    def _servo(self, j: int, r: float, rd: float, rdd: float) -> float:
         ws = self.config["stage.servo_bandwidth"]
-        return rdd + 2.0 * ws * (rd - self.stage_velocity0) + ws * ws * (r - self.stage_position0)
+        return rdd + 2.0 * ws * (rd - self.joint_velocity0[j]) + ws * ws * (r - self.joint_position0[j])
 
-    def _profile_acceleration(self) -> float:
+    def _profile_acceleration(self, j: int = 0) -> float:
+        """s̈0 of joint ``j`` for the next step (the motion joint follows motion.profile, the others
+        hold under the constant profiles)."""
         c = self.config
         profile = c["motion.profile"]
-        if profile == "constant_acceleration":
-            return c["motion.acceleration"]
-        if profile == "constant_velocity":
-            acc = 2.0 * c["stage.servo_bandwidth"] * (c["motion.velocity"] - self.stage_velocity0)
-        elif profile == "hold":
-            acc = self._servo(self._hold_position, 0.0, 0.0)
+        moving = j == self.geometry.motion_joint
+        if profile == "constant_acceleration" and moving:
+            return self._signed("motion.acceleration")
+        if profile == "constant_velocity" and moving:
+            acc = 2.0 * c["stage.servo_bandwidth"] * (self._signed("motion.velocity") - self.joint_velocity0[j])
+        elif profile == "setpoint":
+            ref = self.references[j]
+            acc = self._servo(j, self.joint_position0[j], 0.0, 0.0) if ref is None else self._servo(j, *ref.at(self.time))
         else:
-            if self.reference is None:
-                acc = self._servo(self.stage_position0, 0.0, 0.0)
-            else:
-                acc = self._servo(*self.reference.at(self.time))
+            acc = self._servo(j, self._hold[j], 0.0, 0.0)
         limit = c["stage.max_acceleration"]
         return min(max(acc, -limit), limit)
+
+    def _signed(self, name: str) -> float:
+        """motion.acceleration / motion.velocity along the motion joint (negated for ``-`` axes)."""
+        value = self.config[name]
+        return value if self.geometry.motion_sign > 0 else -value
 
     def step(self) -> None:
         """Advance one dt (a block of one step: the same numbers as any other cut, see ``advance``)."""
         self.advance(1)
 
+    def _at_rest(self, j: int) -> bool:
+        """Joint ``j`` holds exactly where it is, at rest: its servo commands exactly 0."""
+        return self.joint_velocity0[j] == 0.0 and self.joint_position0[j] == self._hold[j]
+
+    def _joint_block(self, j: int, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """s̈0, s0, ṡ0 after each step and s̈0 after the block's last step, for joint ``j``."""
+        dt, c = self.dt, self.config
+        profile, moving = c["motion.profile"], j == self.geometry.motion_joint
+        holds = profile == "hold" or (profile in ("constant_acceleration", "constant_velocity") and not moving)
+        if (profile == "constant_acceleration" and moving) or (holds and self._at_rest(j)):
+            # s̈0 = a (or 0 at rest), no servo: no call per step. v += a dt and s += v dt + ½ a dt²
+            # step after step, as running sums (np.cumsum adds in order, so these are the loop's
+            # own roundings, whatever the block).
+            a = float(self._signed("motion.acceleration")) if moving and profile == "constant_acceleration" else 0.0
+            acc = np.full(steps, a)
+            velocities = np.cumsum(np.concatenate(([self.joint_velocity0[j]], np.full(steps, a * dt))))
+            increments = velocities[:-1] * dt + 0.5 * a * dt * dt
+            positions = np.cumsum(np.concatenate(([self.joint_position0[j]], increments)))[1:]
+            velocities = velocities[1:]
+            self.joint_position0[j], self.joint_velocity0[j] = float(positions[-1]), float(velocities[-1])
+            return acc, positions, velocities, acc
+        acc, positions, velocities = [], [], []
+        for _ in range(steps):
+            a = self._profile_acceleration(j)
+            self.joint_position0[j] += self.joint_velocity0[j] * dt + 0.5 * a * dt * dt
+            self.joint_velocity0[j] += a * dt
+            self.step_index += 1  # the servo of the reference reads the time of the next step
+            acc.append(a)
+            positions.append(self.joint_position0[j])
+            velocities.append(self.joint_velocity0[j])
+        self.step_index -= steps
+        return np.array(acc), np.array(positions), np.array(velocities), None
+
     def advance(self, steps: int) -> Frame:
         """Advance ``steps`` steps of dt and return every published quantity after each of them.
 
-        The modal state follows the exact recurrence of ``ModalStream`` and the stage its servo
-        law with s̈0 held over each step; both are computed so that the result does not depend on
-        how a run is cut into blocks (a run advanced 1 + 999 steps equals one advanced 1000, to
-        the bit), which keeps re-simulation bit-exact whatever blocks the node ran. Inputs and
-        parameter changes apply only between blocks (``apply_boundary``).
+        The modal state follows the exact recurrence of ``ModalStream`` (or ``AxialStream``) and
+        each joint its servo law with s̈0 held over each step; both are computed so that the
+        result does not depend on how a run is cut into blocks (a run advanced 1 + 999 steps
+        equals one advanced 1000, to the bit), which keeps re-simulation bit-exact whatever blocks
+        the node ran. Inputs and parameter changes apply only between blocks (``apply_boundary``).
         """
         if steps < 1:
             raise ValueError(f"steps must be at least 1, got {steps}")
-        dt, first = self.dt, self.step_index
-        c = self.config
-        if c["motion.profile"] == "constant_acceleration":  # s̈0 = a, no servo: no call per step
-            # v += a dt and s += v dt + ½ a dt² step after step, as running sums (np.cumsum adds in
-            # order, so these are the loop's own roundings, whatever the block).
-            a = float(c["motion.acceleration"])
-            acc = np.full(steps, a)
-            velocities = np.cumsum(np.concatenate(([self.stage_velocity0], np.full(steps, a * dt))))
-            increments = velocities[:-1] * dt + 0.5 * a * dt * dt
-            positions = np.cumsum(np.concatenate(([self.stage_position0], increments)))[1:]
-            velocities = velocities[1:]
-            self.stage_position0, self.stage_velocity0 = float(positions[-1]), float(velocities[-1])
-            self.step_index = first + steps
-            after = acc
-        else:
-            acc, positions, velocities, after = [], [], [], []
-            for _ in range(steps):
-                a = self._profile_acceleration()
-                self.stage_position0 += self.stage_velocity0 * dt + 0.5 * a * dt * dt
-                self.stage_velocity0 += a * dt
-                self.step_index += 1
-                acc.append(a)
-                positions.append(self.stage_position0)
-                velocities.append(self.stage_velocity0)
-            after = acc[1:] + [self._profile_acceleration()]
-        eta, eta_dot = self._stream.advance(first, np.array(acc))
-        frame = self._frame(first, eta, eta_dot, np.array(positions), np.array(velocities), np.array(after))
+        first = self.step_index
+        joints = [self._joint_block(j, steps) for j in range(len(self.geometry.joints))]
+        self.step_index = first + steps
+        acc = [block[0] for block in joints]
+        after = []
+        for j, block in enumerate(joints):
+            if block[3] is not None:
+                after.append(block[3])
+            else:  # what the servo commands after each step: the next step's s̈0
+                after.append(np.concatenate([block[0][1:], [self._profile_acceleration(j)]]))
+        kick = self._axial_kicks(first, steps, acc)
+        modal = []
+        for plane, stream in zip(self.planes, self._streams):
+            u = transverse_input(plane, acc, steps)
+            modal.append(stream.advance(first, u) if plane.axial is None else stream.advance(first, u, kick))
+        frame = self._frame(first, modal, [b[1] for b in joints], [b[2] for b in joints], after)
         peak = float(np.abs(frame.tip).max())
         if peak > self.peak_tip_deflection:
             self.peak_tip_deflection = peak
         return frame
 
-    def _frame(self, first: int, eta, eta_dot, position0, velocity0, acc0) -> Frame:
-        steps = np.arange(first + 1, first + 1 + eta.shape[0], dtype=np.int64)
-        g, eps, phi = self.harmonics[0]
+    def _axial_kicks(self, first: int, steps: int, acc: list[np.ndarray]) -> np.ndarray | None:
+        """∫ (a_ax − g·e_a) dt over each step [m/s]: −Σ ±s̈0_j dt of the joints along the arm,
+        plus the disturbance's axial part ±γε [cos θ_k − cos θ_{k+1}] (its exact integral)."""
+        geo = self.geometry
+        if not geo.axial_loaded:
+            return None
+        dt = self.dt
+        kick = np.zeros(steps)
+        for j, sign in geo.joints_along(geo.axis):
+            kick = kick - sign * acc[j] * dt
+        sign = geo.disturbance_sign(geo.axis)
+        if sign:
+            g, eps, phi = self.disturbance_harmonic
+            theta = eps * (np.arange(first, first + steps + 1, dtype=np.int64) * dt) + phi
+            cos = np.cos(theta)
+            kick = kick + sign * g * eps * (cos[:-1] - cos[1:])
+        return kick
+
+    def _frame(self, first: int, modal: list, positions: list, velocities: list, after: list) -> Frame:
+        """Every published quantity after each step of a block (``Frame``), from the joints' commanded
+        motion and the planes' modal states; the disturbance is added where it moves the carriage."""
+        steps = np.arange(first + 1, first + 1 + positions[0].size, dtype=np.int64)
+        g, eps, phi = self.disturbance_harmonic
         theta = eps * (steps * self.dt) + phi
         sin, cos = np.sin(theta), np.cos(theta)
-        acc = acc0 - g * eps * eps * sin
+        geo = self.geometry
+        along = [axis == geo.disturbance_axis for axis in geo.joint_axis]
+        acc = [a - g * eps * eps * sin if on else a for a, on in zip(after, along)]
+        pos = [p + g * sin if on else p for p, on in zip(positions, along)]
+        vel = [v + g * eps * cos if on else v for v, on in zip(velocities, along)]
+        dist_acc = g * eps * eps * sin  # −(the disturbance's acceleration along its axis)
+        axial = None
+        if geo.axial_loaded:
+            axial = np.full(steps.size, geo.static_axial)
+            for j, sign in geo.joints_along(geo.axis):
+                axial = axial - sign * after[j]
+            sign = geo.disturbance_sign(geo.axis)
+            if sign:
+                axial = axial + sign * dist_acc
+        eta_ddot = []
+        for plane, (eta, eta_dot) in zip(self.planes, modal):
+            u = transverse_input(plane, after, steps.size)
+            sign = geo.disturbance_sign(plane.direction)
+            u = u - dist_acc if sign > 0 else (u + dist_acc if sign < 0 else u)
+            eta_ddot.append(acceleration_of(plane, eta, eta_dot, u, axial))
+        effort = [self._effort(j, acc[j], eta_ddot) for j in range(len(geo.joints))]
+        tips = [eta.sum(axis=1) for eta, _ in modal]
+        carriage = self._carriage(pos, sin, g, steps.size)
+        deflection = np.zeros((steps.size, 3))
+        for plane, tip in zip(self.planes, tips):
+            deflection[:, plane.direction.index] = tip if plane.direction.sign > 0 else -tip
+        tip_position = carriage.copy()
+        tip_position[:, geo.axis.index] += self.modal.beam.length * geo.axis.sign
+        tip_position += deflection
+        return Frame(steps=steps, stage_position=pos[0], stage_velocity=vel[0], stage_acceleration=acc[0],
+                     drive_force=effort[0], eta=modal[0][0], eta_dot=modal[0][1], tip=tips[0],
+                     joint_position=np.stack(pos, axis=1), joint_velocity=np.stack(vel, axis=1),
+                     joint_effort=np.stack(effort, axis=1), carriage=carriage, deflection=deflection,
+                     tip_position=tip_position, plane_eta=tuple(m[0] for m in modal), axial=axial)
+
+    def _effort(self, j: int, acc: np.ndarray, eta_ddot: list) -> np.ndarray:
+        """Joint j's drive force: (m_s + ρAL + M_t)(s̈_j − g·e_j) + Σ_p ±Σ_n (L_n/φ_n(L)) η̈_pn over
+        the planes that bend along the joint's axis (``Trajectory.drive_force`` per joint)."""
+        geo = self.geometry
         m = self.modal
-        eta_ddot = -2.0 * m.zeta * m.omega * eta_dot - m.omega**2 * eta - m.tip_participation * acc[:, None]
-        force = (self.config["stage.mass"] + m.beam.beam_mass + m.beam.tip_mass) * acc
-        for i in range(m.omega.size):
-            force = force + m.mass_participation[i] * eta_ddot[:, i]
-        return Frame(steps=steps, stage_position=position0 + g * sin, stage_velocity=velocity0 + g * eps * cos,
-                     stage_acceleration=acc, drive_force=force, eta=eta, eta_dot=eta_dot, tip=eta.sum(axis=1))
+        gravity = geo.gravity[geo.joint_axis[j]]
+        force = (self.config["stage.mass"] + m.beam.beam_mass + m.beam.tip_mass) * (acc if gravity == 0.0 else acc - gravity)
+        for plane, ddot in zip(self.planes, eta_ddot):
+            if plane.direction.index != geo.joint_axis[j]:
+                continue
+            mp = plane.modal.mass_participation
+            for i in range(mp.size):
+                force = force + mp[i] * ddot[:, i] if plane.direction.sign > 0 else force - mp[i] * ddot[:, i]
+        return force
+
+    def _carriage(self, positions: list, sin: np.ndarray, g: float, count: int) -> np.ndarray:
+        """The carriage's world position (N, 3): the joints along their axes, and the disturbance
+        along its axis when no joint moves along it."""
+        geo = self.geometry
+        out = np.zeros((count, 3))
+        for axis in range(3):
+            parts = [p for p, a in zip(positions, geo.joint_axis) if a == axis]
+            if parts:
+                out[:, axis] = parts[0]
+            elif axis == geo.disturbance_axis and g != 0.0:
+                out[:, axis] = g * sin
+        return out
 
     def apply_boundary(self, changes: dict[str, Any] | None = None, reset: bool = False,
                        reference: Reference | None = None) -> Boundary:
@@ -275,6 +451,13 @@ class Engine:
         return result
 
     # -- outputs ------------------------------------------------------------------------------
+    def floquet(self) -> list:
+        """Floquet exponent and tongue margin of each plane (``ftrm_ros.sim.floquet_margins``; the
+        tongue search takes about a second when the disturbance shakes the arm along its axis)."""
+        from ftrm_ros.sim.floquet_margins import configuration_floquet
+        return configuration_floquet(self.config, self.geometry, self.planes,
+                                     self._constant_axial(self.config, self.geometry))
+
     @property
     def state(self) -> np.ndarray:
         """(η_n, η̇_n) after the last step, (num_modes, 2) [m, m/s]."""
@@ -291,7 +474,7 @@ class Engine:
 
     def disturbance(self) -> tuple[float, float, float]:
         """(position, velocity, acceleration) of the harmonic disturbance at the current time."""
-        g, eps, phi = self.harmonics[0]
+        g, eps, phi = self.disturbance_harmonic
         theta = eps * self.time + phi
         return g * math.sin(theta), g * eps * math.cos(theta), -g * eps * eps * math.sin(theta)
 

@@ -26,6 +26,15 @@ class Frame:
     eta: np.ndarray                 # (N, num_modes) η_n [m]
     eta_dot: np.ndarray             # (N, num_modes) η̇_n [m/s]
     tip: np.ndarray                 # (N,) w(L) [m]
+    # Every joint and both planes (the fields above are the first joint's and the thickness plane's):
+    joint_position: np.ndarray = None   # (N, J) s_j [m], the disturbance included on its axis's joint
+    joint_velocity: np.ndarray = None   # (N, J) [m/s]
+    joint_effort: np.ndarray = None     # (N, J) drive force of each joint [N]
+    carriage: np.ndarray = None         # (N, 3) the carriage's position in the world [m]
+    deflection: np.ndarray = None       # (N, 3) the tip's deflection in the carriage frame [m]
+    tip_position: np.ndarray = None     # (N, 3) carriage + L e_a + deflection, world [m]
+    plane_eta: tuple = ()               # η_n of each simulated plane, (N, num_modes) each [m]
+    axial: np.ndarray | None = None     # (N,) a_ax [m/s²] (> 0 tension), None without axial load
 
     def __len__(self) -> int:
         return int(self.steps.size)

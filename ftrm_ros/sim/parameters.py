@@ -15,6 +15,7 @@ from typing import Any
 from ftrm_ros.model.errors import ParameterError
 from ftrm_ros.model.params import FORCING_CONVENTIONS, LIMITS, MAX_MODES
 from ftrm_ros.model.stability import CRITERIA
+from ftrm_ros.sim.geometry import AXIS_NAMES, SIGNED_AXES, geometry
 
 PROFILES = ("constant_acceleration", "constant_velocity", "hold", "setpoint")
 
@@ -35,6 +36,8 @@ class ParamSpec:
         return type(self.default)
 
     def allowed(self) -> str:
+        if self.kind is list:
+            return self._allowed_list()
         if self.choices:
             return "must be one of " + " | ".join(self.choices)
         if self.kind is bool:
@@ -45,9 +48,36 @@ class ParamSpec:
         rng = f" in [{self.low:g}, {self.high:g}]" if self.low is not None else ""
         return f"must be {what}{rng}" + (f" [{self.unit}]" if self.unit else "")
 
+    def _allowed_list(self) -> str:
+        if isinstance(self.default[0], str):
+            return "must be a list of strings"
+        rng = f" in [{self.low:g}, {self.high:g}]" if self.low is not None else ""
+        return f"must be a list of {len(self.default)} finite numbers{rng}" + (f" [{self.unit}]" if self.unit else "")
+
+    def _check_list(self, value: Any) -> list:
+        """A list parameter: strings (any length) or a fixed number of doubles."""
+        if isinstance(value, (str, bytes, dict)) or not hasattr(value, "__iter__"):
+            raise ParameterError(self.name, value, self.allowed())
+        items = list(value)
+        if isinstance(self.default[0], str):
+            if any(not isinstance(v, str) for v in items):
+                raise ParameterError(self.name, value, self.allowed())
+            return items
+        if len(items) != len(self.default):
+            raise ParameterError(self.name, value, self.allowed())
+        out = []
+        for v in items:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)) \
+                    or not (self.low <= float(v) <= self.high):
+                raise ParameterError(self.name, value, self.allowed())
+            out.append(float(v))
+        return out
+
     def check(self, value: Any) -> Any:
         """Return the value converted to this parameter's type, or raise ParameterError."""
         kind = self.kind
+        if kind is list:
+            return self._check_list(value)
         if kind is bool:
             if not isinstance(value, bool):
                 raise ParameterError(self.name, value, self.allowed())
@@ -81,17 +111,34 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("beam.tip_mass", 0.0, "End-effector (tip) mass M_t", *LIMITS["beam.tip_mass"], applies="reset"),
     ParamSpec("beam.damping_ratio", 0.0, "Modal damping ratio zeta, all modes (the paper: 0)",
               *LIMITS["beam.damping_ratio"], applies="reset"),
+    ParamSpec("beam.axis", "+x", "Direction in which the arm leaves the clamp (a signed world axis)",
+              choices=SIGNED_AXES, applies="reset"),
+    ParamSpec("beam.thickness_axis", "+y", "Direction of the arm's thickness h: its flexible bending direction "
+              "(perpendicular to beam.axis; the width plane is beam.axis x beam.thickness_axis)",
+              choices=SIGNED_AXES, applies="reset"),
     ParamSpec("model.num_modes", 5, "Number of assumed modes", "", 1, MAX_MODES, applies="reset"),
     ParamSpec("model.forcing", "corrected", "Modal forcing: corrected (Gamma_n) or paper (Eq. 16 as printed)",
               choices=FORCING_CONVENTIONS, applies="reset"),
+    ParamSpec("model.planes", "thickness", "Bending planes simulated: thickness (the paper's) or both (also the "
+              "stiff width plane; tip/deflection then has both, modes and margins a plane dimension)",
+              choices=("thickness", "both"), applies="start"),
+    ParamSpec("model.gravity", [0.0, 0.0, -9.81], "Gravity in the world frame (write doubles: [0.0, 0.0, -9.81])",
+              "m/s^2", -100.0, 100.0, applies="reset"),
     ParamSpec("disturbance.amplitude", 0.001, "Disturbance amplitude gamma of gamma sin(eps t + phi)", "m", 0.0, 0.1),
     ParamSpec("disturbance.frequency", 15.0, "Disturbance frequency eps", "rad/s", 0.0, 1e4),
     ParamSpec("disturbance.phase", 0.0, "Disturbance phase phi", "rad", -100.0, 100.0),
+    ParamSpec("disturbance.axis", "+y", "World axis along which the disturbance moves the carriage "
+              "(along beam.axis it is an axial, parametric excitation); signed: -y shakes in antiphase",
+              choices=AXIS_NAMES, applies="reset"),
+    ParamSpec("stage.joints", ["stage"], "The stage's joints: ['stage'] (the paper's single axis along y) or "
+              "distinct world axes, e.g. ['x', 'y', 'z'] (quoted: a bare y is a YAML boolean)", applies="start"),
     ParamSpec("stage.mass", 1.0, "Slider mass m_s (for the drive force)", "kg", 0.0, 1e4),
     ParamSpec("stage.servo_bandwidth", 60.0, "Stage servo bandwidth for velocity/position tracking", "rad/s",
               0.1, 1e4),
     ParamSpec("stage.max_acceleration", 50.0, "Stage acceleration limit of the servo", "m/s^2", 1e-3, 1e4),
     ParamSpec("motion.profile", "constant_acceleration", "Stage motion", choices=PROFILES),
+    ParamSpec("motion.axis", "+y", "World axis of the joint that constant_acceleration / constant_velocity "
+              "move (the other joints hold); -y moves it backwards", choices=AXIS_NAMES, applies="reset"),
     ParamSpec("motion.acceleration", 0.1, "Stage acceleration a (constant_acceleration)", "m/s^2", -100.0, 100.0),
     ParamSpec("motion.velocity", 0.01, "Stage velocity v (constant_velocity)", "m/s", -10.0, 10.0),
     ParamSpec("initial.tip_deflection", -0.001, "Initial tip deflection w(L,0), first-mode shape", "m", -0.5, 0.5,
@@ -132,7 +179,7 @@ SPEC_BY_NAME = {spec.name: spec for spec in SPECS}
 
 
 def defaults() -> dict[str, Any]:
-    return {spec.name: spec.default for spec in SPECS}
+    return {spec.name: list(spec.default) if spec.kind is list else spec.default for spec in SPECS}
 
 
 def validate(values: dict[str, Any]) -> dict[str, Any]:
@@ -162,4 +209,5 @@ def validate(values: dict[str, Any]) -> dict[str, Any]:
         raise ParameterError("disturbance.frequency", eps,
                              f"must be <= {2 * math.pi / (8 * dt):.6g} rad/s to be resolved by sim.dt = {dt:g} s "
                              "(8 steps a period)")
+    geometry(config)  # the joints and axes fit together (raises naming the parameter)
     return config

@@ -150,14 +150,65 @@ def make_trajectory(t: float, joint_names: Sequence[str], times_from_start: Sequ
     return Reference(t + rel, pos, vel_arr, None)
 
 
-def reference_from_message(kind: str, msg: Any) -> Reference:
+def make_setpoints(t: float, joints: Sequence[str], positions: Sequence[float], velocities: Sequence[float] = (),
+                   accelerations: Sequence[float] = ()) -> dict[int, Reference]:
+    """A setpoint of several joints (one position per joint, in ``stage.joints`` order; velocities
+    and accelerations empty or one per joint): ``{joint index: Reference}``; raises InputError."""
+    count = len(joints)
+    what = f"{count} values (joints {', '.join(joints)})"
+    pos = _finite_array("positions", positions, MAX_POSITION)
+    if pos.size != count:
+        raise InputError(f"positions must hold {what}, got {pos.size}")
+    vel = _finite_array("velocities", velocities, MAX_VELOCITY)
+    acc = _finite_array("accelerations", accelerations, MAX_ACCELERATION)
+    for name, arr in (("velocities", vel), ("accelerations", acc)):
+        if arr.size not in (0, count):
+            raise InputError(f"{name} must be empty or hold {what}, got {arr.size}")
+    return {j: Reference(np.array([t]), pos[j:j + 1], vel[j:j + 1] if vel.size else None,
+                         acc[j:j + 1] if acc.size else None) for j in range(count)}
+
+
+def make_trajectories(t: float, joints: Sequence[str], joint_names: Sequence[str], times_from_start: Sequence[float],
+                      positions: Sequence[Sequence[float]], velocities: Sequence[Sequence[float]] = ()
+                      ) -> dict[int, Reference]:
+    """A JointTrajectory for some of ``joints`` (matched by name; other names are ignored, joints
+    it does not name keep what they track): ``{joint index: Reference}``; raises InputError."""
+    names = list(joint_names)
+    named = [j for j, joint in enumerate(joints) if joint in names]
+    if not named:
+        raise InputError(f"joint_names {names[:5]} name none of the stage's joints {list(joints)}")
+    width = len(names)
+    for i, point in enumerate(positions):
+        if len(point) != width:
+            raise InputError(f"point {i} has {len(point)} positions for {width} joints")
+    given = [len(v) for v in velocities]
+    if any(given) and (len(given) != len(positions) or any(g != width for g in given)):
+        raise InputError(f"velocities must hold {width} value(s) on every point, or be empty on all")
+    out = {}
+    for j in named:  # each joint's column, checked as a one-joint trajectory
+        column = names.index(joints[j])
+        out[j] = make_trajectory(t, ["stage"], times_from_start, [[p[column]] for p in positions],
+                                 [[v[column]] for v in velocities] if any(given) else [])
+    return out
+
+
+def reference_from_message(kind: str, msg: Any, joints: Sequence[str] = ("stage",)) -> Reference | dict[int, Reference]:
     """A Reference starting at t = 0 from a JointTrajectoryPoint (``setpoint``) or a
     JointTrajectory (``trajectory``) message (duck-typed: only its fields are read).
 
-    Raises InputError with the reason when the message cannot be used. The node and the
-    re-simulation both go through here, then hand the result to ``Engine.set_reference``, which
-    places it at the step it is applied at.
+    With the paper's single ``stage`` joint the result is one Reference; with several joints
+    (``stage.joints``) a ``{joint index: Reference}``. Raises InputError with the reason when the
+    message cannot be used. The node and the re-simulation both go through here, then hand the
+    result to ``Engine.set_reference``, which places it at the step it is applied at.
     """
+    if list(joints) != ["stage"]:
+        if kind == "setpoint":
+            return make_setpoints(0.0, joints, msg.positions, msg.velocities, msg.accelerations)
+        if kind == "trajectory":
+            rel = [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points]
+            return make_trajectories(0.0, joints, msg.joint_names, rel, [p.positions for p in msg.points],
+                                     [p.velocities for p in msg.points])
+        raise ValueError(f"unknown reference kind {kind!r}")
     if kind == "setpoint":
         return make_setpoint(0.0, msg.positions, msg.velocities, msg.accelerations)
     if kind == "trajectory":

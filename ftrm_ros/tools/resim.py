@@ -114,7 +114,7 @@ def resimulate(path: str | Path) -> Comparison:
         # At each boundary, the node's order (``Engine.apply_boundary``); the newest input wins.
         inputs = run.inputs.get(now)
         done = engine.apply_boundary(run.changes.get(now), now in run.resets,
-                                     reference_from_message(*inputs[-1]) if inputs else None)
+                                     reference_from_message(*inputs[-1], engine.geometry.joints) if inputs else None)
         if done.reset:
             offset_ns, dt_ns = now, int(round(engine.dt * 1e9))
         # Then one block up to the next recorded event (or the end): the engine gives the same
