@@ -12,7 +12,7 @@ for 1 ms (start-up and shut-down alone: noisier). Runs alternate between variant
 simulated time implies, and decoding with mcap-ros2-support (every message of the high-rate topics
 and all others) and rosbags (when installed).
 
-    .venv/bin/python bench/bench_pipeline.py [--sim-seconds 60] [--runs 3] [--check]
+    .venv/bin/python bench/bench_pipeline.py [--sim-seconds 60] [--runs 3] [--check] [--params-file config/gantry.yaml]
         [--baseline-src DIR --baseline-module ftrm_ros.node]   # e.g. a `git worktree` of an older commit
 
 ``--check`` exits 1 unless: with recording ≥ 100× real time, without ≥ 1000×, and the file checks.
@@ -37,6 +37,10 @@ TARGET_NO_RECORDING = 1000.0
 STREAMS = ("/tip/deflection", "/tip/position", "/joint_states", "/modes")
 
 
+#: Extra ``--params-file`` arguments of every run (``--params-file``, e.g. config/gantry.yaml).
+PARAMS_FILES: list[str] = []
+
+
 def run_once(module: str, src: str | None, sim_s: float, record: Path | None) -> tuple[float, str]:
     params = {"sim.realtime_factor": 0.0, "sim.duration": sim_s}
     if record is not None:
@@ -45,6 +49,7 @@ def run_once(module: str, src: str | None, sim_s: float, record: Path | None) ->
     if src:
         env["PYTHONPATH"] = src + os.pathsep + env.get("PYTHONPATH", "")
     cmd = [sys.executable, "-c", f"import sys; from {module} import main; sys.exit(main())", "--ros-args"]
+    cmd += sum((["--params-file", f] for f in PARAMS_FILES), [])
     cmd += sum((["-p", f"{k}:={v}"] for k, v in params.items()), [])
     t0 = time.monotonic()
     # cwd elsewhere: `python -c` puts the working directory first on sys.path, ahead of PYTHONPATH
@@ -114,7 +119,10 @@ def main(argv=None) -> int:
     parser.add_argument("--baseline-module", default="ftrm_ros.node", help="module of the baseline's main()")
     parser.add_argument("--check", action="store_true")
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--params-file", action="append", default=[],
+                        help="a params file for every run (e.g. config/gantry.yaml; repeatable)")
     args = parser.parse_args(argv)
+    PARAMS_FILES[:] = [str(Path(f).resolve()) for f in args.params_file]
     variants = [("new", "ftrm_ros.tools.sim", None)]
     if args.baseline_src:
         variants.append(("baseline", args.baseline_module, args.baseline_src))

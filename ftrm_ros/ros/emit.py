@@ -22,6 +22,7 @@ from rclpy.serialization import serialize_message
 from ftrm_ros.bag import cdr
 from ftrm_ros.model.stability import is_large_deflection
 from ftrm_ros.ros import diagnostics
+from ftrm_ros.ros.floquet import statuses as floquet_statuses
 from ftrm_ros.ros.messages import multiarray
 from ftrm_ros.sim.frames import Frame
 
@@ -279,6 +280,8 @@ class FrameSinks:
             values.update({"recorded_messages": str(rec.messages_written), "dropped_messages": str(rec.messages_dropped),
                            "recording_error": str(rec.error) if rec.error else ""})
         statuses = diagnostics.mode_statuses(prefix, eng.margins, eng.config["stability.tolerance"])
+        if len(eng.planes) > 1 or eng.geometry.axial_loaded:
+            statuses += floquet_statuses(prefix, self.floquet.result, self.floquet.error)
         statuses.append(diagnostics.simulator_status(prefix, reasons, self.paused, values))
         self._publish(self.pub_diagnostics, self.topics["diagnostics"], diagnostics.array(now, statuses), now, send,
                       record)

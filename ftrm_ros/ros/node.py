@@ -45,6 +45,8 @@ from ftrm_ros.bag.reader import message_class
 from ftrm_ros.model.errors import ParameterError
 from ftrm_ros.ros import diagnostics, params, realtime
 from ftrm_ros.ros.emit import DIAGNOSTICS_RATE_HZ, RARE_RATES_HZ, FrameSinks
+from ftrm_ros.ros.floquet import FloquetMonitor
+from ftrm_ros.ros.floquet import message as floquet_message
 from ftrm_ros.ros.messages import BeamMarker, descriptor, stamp
 from ftrm_ros.ros.outbox import Outbox
 from ftrm_ros.ros.topics import BY_ROLE, TOPICS
@@ -155,6 +157,8 @@ class SimNode(FrameSinks, Node):
         self._anchor()
         self._last_tick = self._anchor_wall  # the run's wall time counts from the anchor
         self._publish_margins()
+        self.floquet = FloquetMonitor()
+        self._request_floquet()
         self.get_logger().info(self._banner())
 
     def _abort_start(self) -> None:
@@ -232,7 +236,7 @@ class SimNode(FrameSinks, Node):
         p = self.publishers_by_role
         self.pub_deflection, self.pub_position, self.pub_joints = p["deflection"], p["position"], p["joints"]
         self.pub_modes, self.pub_margins, self.pub_diagnostics = p["modes"], p["margins"], p["diagnostics"]
-        self.pub_marker = p["marker"]
+        self.pub_marker, self.pub_floquet = p["marker"], p["floquet"]
         # /clock is advertised once it is on (sim.publish_clock, default on), then kept.
         self.pub_clock = None
         self.topics["clock"] = self.resolve_topic_name(BY_ROLE["clock"].name)
@@ -438,8 +442,9 @@ class SimNode(FrameSinks, Node):
                 if "sim.realtime_factor" in changes or "sim.publish_rate" in changes:
                     self._anchor()
                     moved = True
-                if any(n.startswith(("disturbance.", "stability.")) for n in changes):
+                if any(n.startswith(("disturbance.", "stability.", "motion.")) for n in changes):
                     self._publish_margins()
+                    self._request_floquet()
 
         if after.reset_error is not None:
             self.get_logger().error(f"reset failed, state kept: {after.reset_error} (the pending value stays "
@@ -448,13 +453,26 @@ class SimNode(FrameSinks, Node):
             self._record(self.topic_events, String(data="reset"))
             self._anchor()
             self._publish_margins()
+            self._request_floquet()
             moved = True
+        if self.floquet.take() is not None:
+            self._publish_floquet()
         if references:
             # Every input received since the last boundary is recorded here (so the file holds
             # all of them); the newest takes effect, as re-simulation replays it.
             for kind, msg, _ in references:
                 self._record(self.topic_setpoint if kind == "setpoint" else self.topic_trajectory, msg)
         return moved
+
+    def _request_floquet(self) -> None:
+        """Ask for the Floquet margins of the current configuration (``ftrm_ros.ros.floquet``);
+        published at the boundary where they are ready."""
+        self.floquet.request(self.engine)
+        if self.floquet.take() is not None:
+            self._publish_floquet()
+
+    def _publish_floquet(self) -> None:
+        self._publish(self.pub_floquet, self.pub_floquet.topic_name, floquet_message(self.floquet.result))
 
     def _run_loop(self) -> None:
         """The physics thread: step on the dt grid, sleep until the next publish time.
@@ -601,6 +619,8 @@ class SimNode(FrameSinks, Node):
             self.outbox.close()
         if getattr(self, "viz", None) is not None:
             self.viz.close()
+        if getattr(self, "floquet", None) is not None:
+            self.floquet.close()
         if self.recorder is not None:
             start = time.monotonic()
             self.recorder.close()

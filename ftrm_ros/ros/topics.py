@@ -30,6 +30,7 @@ TOPICS: tuple[Topic, ...] = (
     Topic("joints", "joint_states", "sensor_msgs/msg/JointState", "stream", "out", droppable=True),
     Topic("modes", "modes", "std_msgs/msg/Float64MultiArray", "stream", "out", droppable=True),
     Topic("margins", "stability/margins", "std_msgs/msg/Float64MultiArray", "latched", "out"),
+    Topic("floquet", "stability/floquet", "std_msgs/msg/Float64MultiArray", "latched", "out"),
     Topic("diagnostics", "/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "stream", "out"),
     Topic("marker", "beam/marker", "visualization_msgs/msg/Marker", "stream", "out"),
     Topic("clock", "/clock", "rosgraph_msgs/msg/Clock", "stream", "out", droppable=True),

@@ -359,26 +359,31 @@ class Engine:
         motion and the planes' modal states; the disturbance is added where it moves the carriage."""
         steps = np.arange(first + 1, first + 1 + positions[0].size, dtype=np.int64)
         g, eps, phi = self.disturbance_harmonic
+        geo = self.geometry
+        if geo.disturbance_direction < 0:  # the carriage moves by −γ sin(εt + φ) along the axis
+            g = -g
         theta = eps * (steps * self.dt) + phi
         sin, cos = np.sin(theta), np.cos(theta)
-        geo = self.geometry
         along = [axis == geo.disturbance_axis for axis in geo.joint_axis]
         acc = [a - g * eps * eps * sin if on else a for a, on in zip(after, along)]
         pos = [p + g * sin if on else p for p, on in zip(positions, along)]
         vel = [v + g * eps * cos if on else v for v, on in zip(velocities, along)]
-        dist_acc = g * eps * eps * sin  # −(the disturbance's acceleration along its axis)
+        dist_acc = g * eps * eps * sin  # −(the disturbance's acceleration along +its axis), g signed
+
+        def along_axis(d) -> int:  # ±1 when d is ± the disturbance's world axis (g carries its sign)
+            return d.sign if d.index == geo.disturbance_axis else 0
         axial = None
         if geo.axial_loaded:
             axial = np.full(steps.size, geo.static_axial)
             for j, sign in geo.joints_along(geo.axis):
                 axial = axial - sign * after[j]
-            sign = geo.disturbance_sign(geo.axis)
+            sign = along_axis(geo.axis)
             if sign:
                 axial = axial + sign * dist_acc
         eta_ddot = []
         for plane, (eta, eta_dot) in zip(self.planes, modal):
             u = transverse_input(plane, after, steps.size)
-            sign = geo.disturbance_sign(plane.direction)
+            sign = along_axis(plane.direction)
             u = u - dist_acc if sign > 0 else (u + dist_acc if sign < 0 else u)
             eta_ddot.append(acceleration_of(plane, eta, eta_dot, u, axial))
         effort = [self._effort(j, acc[j], eta_ddot) for j in range(len(geo.joints))]
@@ -473,14 +478,20 @@ class Engine:
         return float(self.state[:, 1].sum())
 
     def disturbance(self) -> tuple[float, float, float]:
-        """(position, velocity, acceleration) of the harmonic disturbance at the current time."""
+        """(position, velocity, acceleration) of the harmonic disturbance along +disturbance.axis at
+        the current time."""
         g, eps, phi = self.disturbance_harmonic
+        if self.geometry.disturbance_direction < 0:
+            g = -g
         theta = eps * self.time + phi
         return g * math.sin(theta), g * eps * math.cos(theta), -g * eps * eps * math.sin(theta)
 
     def stage(self) -> tuple[float, float, float]:
-        """s, ṡ, s̈ of the stage [m, m/s, m/s²] (commanded motion plus disturbance)."""
+        """s, ṡ, s̈ of the first joint [m, m/s, m/s²] (commanded motion plus the disturbance when
+        it shakes this joint's axis)."""
         dp, dv, da = self.disturbance()
+        if self.geometry.joint_axis[0] != self.geometry.disturbance_axis:
+            dp = dv = da = 0.0
         return self.stage_position0 + dp, self.stage_velocity0 + dv, self._profile_acceleration() + da
 
     def drive_force(self) -> float:

@@ -1,0 +1,130 @@
+"""The node in three axes (issue 12, item 3): config/gantry.yaml's vertical arm on an x-y-z stage,
+both bending planes, every joint, ``stability/floquet`` latched, ``/diagnostics`` ERROR inside an
+instability tongue, refusals of impossible geometry. Expected numbers come from the model's own
+oracles (``floquet.characteristic_exponent``, ``AxialModel.frequencies``), not from the node."""
+import math
+from pathlib import Path
+
+import pytest
+from conftest import Collector, call_service, start_sim
+
+TIMEOUT = 30.0
+CONFIG = Path(__file__).parents[2] / "config"
+
+
+def gantry(ros, *args):
+    from ftrm_ros.ros.node import SimNode
+    return ros.add(SimNode(context=ros.context, cli_args=[
+        "--ros-args", "--params-file", str(CONFIG / "ftrm.yaml"), "--params-file", str(CONFIG / "gantry.yaml"),
+        *args]))
+
+
+def latched(probe, msg_type, topic):
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    qos = QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+    return Collector(probe, msg_type, topic, qos)
+
+
+def set_parameter(probe, name, value):
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    client = probe.create_client(SetParameters, "/ftrm_sim/set_parameters")
+    request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+    return call_service(client, request, TIMEOUT).results[0]
+
+
+def hanging_exponent(gamma, eps):
+    from ftrm_ros.model.axial import build_axial_model
+    from ftrm_ros.model.floquet import HillSystem, characteristic_exponent
+    from ftrm_ros.model.params import BeamParams
+    system = HillSystem.from_axial(build_axial_model(BeamParams()))
+    return characteristic_exponent(system, 9.81, gamma * eps**2, eps)
+
+
+def test_gantry_streams_every_joint_both_planes_and_latched_floquet(ros):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped, Vector3Stamped
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from trajectory_msgs.msg import JointTrajectoryPoint
+    probe = ros.probe()
+    joints = Collector(probe, JointState, "/joint_states", 1000)
+    tip = Collector(probe, Vector3Stamped, "/tip/deflection", 1000)
+    position = Collector(probe, PointStamped, "/tip/position", 1000)
+    modes = Collector(probe, Float64MultiArray, "/modes", 1000)
+    diag = Collector(probe, DiagnosticArray, "/diagnostics", 100)
+    floquet = latched(probe, Float64MultiArray, "/stability/floquet")
+    sim = gantry(ros)
+    assert sim.engine.geometry.joints == ("x", "y", "z") and len(sim.engine.planes) == 2
+    ros.wait_for(lambda: len(joints.messages) > 50 and len(tip.messages) > 50 and len(modes.messages) > 50
+                 and len(position.messages) > 50 and floquet.messages, TIMEOUT, tip.event, "the gantry's streams")
+    j = joints.messages[-1]
+    assert list(j.name) == ["x", "y", "z"] and len(j.position) == len(j.velocity) == len(j.effort) == 3
+    # The vertical joint carries the arm's weight (stage.mass + rho*A*L, at rest up to the 1 mm shake).
+    weight = (1.0 + 7850.0 * 0.028 * 0.001 * 0.575) * 9.81
+    assert j.effort[2] == pytest.approx(weight, rel=0.15)
+    # Thickness along x bends; the width plane (along -y) carries no transverse load: exactly zero.
+    assert any(abs(m.vector.x) > 1e-5 for m in tip.messages) and all(m.vector.y == 0.0 and m.vector.z == 0.0
+                                                                      for m in tip.messages)
+    # The tip hangs L below the carriage (the carriage moves by the 1 mm vertical shake).
+    assert all(abs(m.point.z + 0.575) <= 0.001 + 1e-12 for m in position.messages)
+    dims = [(d.label, d.size, d.stride) for d in modes.messages[-1].layout.dim]
+    assert dims == [("plane", 2, 10), ("mode", 5, 5)] and len(modes.messages[-1].data) == 10
+    first = floquet.messages[-1]
+    assert [(d.label, d.size) for d in first.layout.dim] == [("plane", 2), ("exponent,tongue_margin", 2)]
+    mu, margin, mu_w, margin_w = first.data
+    assert mu == pytest.approx(0.0, abs=1e-6) and 0 < margin < math.inf  # 20 rad/s: outside every tongue
+    assert margin_w == math.inf and mu_w == pytest.approx(0.0, abs=1e-6)
+
+    # Into the principal tongue of the hanging arm: the exponent of the Hill system, ERROR.
+    eps = 32.4529
+    assert set_parameter(probe, "disturbance.frequency", eps).successful
+    ros.wait_for(lambda: len(floquet.messages) > 1, 60.0, floquet.event, "new Floquet margins")
+    mu, margin = floquet.messages[-1].data[:2]
+    # The node's Hill system keeps the modes below 2ε (here mode 1): within 0.1 % of all five.
+    assert mu == pytest.approx(hanging_exponent(0.001, eps), rel=2e-3) and mu > 0.04 and margin < 0
+    count = len(diag.messages)
+    ros.wait_for(lambda: len(diag.messages) > count + 1, TIMEOUT, diag.event, "diagnostics after the change")
+    levels = {s.name: s.level for s in diag.messages[-1].status}
+    assert levels["/ftrm_sim: floquet thickness"] == b"\x02" and levels["/ftrm_sim: floquet width"] == b"\x00"
+
+    # One setpoint, three positions: x and y go there, z stays.
+    pub = probe.create_publisher(JointTrajectoryPoint, "/stage/setpoint", 10)
+    ros.wait_for(lambda: pub.get_subscription_count() > 0, TIMEOUT, what="setpoint matched")
+    target = JointTrajectoryPoint(positions=[0.01, -0.02, 0.0])
+
+    def arrived():
+        pub.publish(target)
+        p = joints.messages[-1].position
+        return abs(p[0] - 0.01) < 1e-4 and abs(p[1] + 0.02) < 1e-4
+    ros.wait_for(arrived, TIMEOUT, joints.event, "x and y at the setpoint")
+    assert abs(joints.messages[-1].position[2]) <= 0.001 + 1e-9  # z: only the shake
+    assert sim.loop_error is None and ros.error is None
+
+
+def gantry_values() -> dict:
+    import yaml
+    tree = yaml.safe_load((CONFIG / "gantry.yaml").read_text())["/**"]["ros__parameters"]
+    return {f"{group}.{name}": value for group, values in tree.items() for name, value in values.items()}
+
+
+@pytest.mark.parametrize(("bad", "name"), [
+    ({"beam.thickness_axis": "-z"}, "beam.thickness_axis"),             # parallel to the arm
+    ({"beam.axis": "+z", "beam.length": 3.0}, "beam.axis"),             # standing, past self-weight buckling
+    ({"stage.joints": ["x", "x"]}, "stage.joints"),
+    ({"stage.joints": ["stage"]}, "motion.axis"),                       # no joint moves along x
+])
+def test_impossible_geometry_is_refused_at_start_naming_the_parameter(ros, bad, name):
+    from ftrm_ros.model.errors import ParameterError
+    with pytest.raises(ParameterError) as err:
+        start_sim(ros, **{**gantry_values(), **bad})
+    assert err.value.name == name, str(err.value)
+
+
+def test_live_refusal_names_the_axis_and_applies_nothing(ros):
+    probe = ros.probe()
+    sim = gantry(ros)
+    before = dict(sim.engine.config), sim.engine.pending_reset
+    result = set_parameter(probe, "beam.thickness_axis", "+z")
+    assert not result.successful and "beam.thickness_axis" in result.reason and "perpendicular" in result.reason
+    assert (dict(sim.engine.config), sim.engine.pending_reset) == before
