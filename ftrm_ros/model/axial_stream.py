@@ -265,3 +265,67 @@ class AxialStream:
             add(top, tmp, out=nxt)
         self._x[:] = work[count, :m]
         return work[1:, :n].copy(), work[1:, n:m].copy()
+
+
+class AxialStreams:
+    """Several ``AxialStream`` (the bending planes of one arm, under the same axial load) advanced
+    together: one block-diagonal matrix–vector product a step instead of one per plane (the
+    per-step cost is numpy's call overhead, not arithmetic). Each plane keeps its own stream: its
+    state, harmonics and gains; this class only fuses their step. The result is block-independent
+    as ``AxialStream.advance`` is (one fixed-size product a step), and within rounding (~1e-16 of
+    the peak) of the planes stepped one by one: the fused product also adds the other planes'
+    zero entries."""
+
+    def __init__(self, streams: list[AxialStream]):
+        self.streams = list(streams)
+        self._sources: list = []
+        self._build()
+
+    def _build(self) -> None:
+        sizes = [(2 * s.num_modes, s._matrix.shape[1] - 2 * s.num_modes) for s in self.streams]
+        xs, ws = sum(m for m, _ in sizes), sum(w for _, w in sizes)
+        matrix = _aligned(2 * xs, xs + ws, pad=False)
+        matrix[:] = 0.0
+        xo, wo = 0, xs
+        for s, (m, w) in zip(self.streams, sizes):
+            top, bottom = s._matrix[:m], s._matrix[m:]
+            matrix[xo:xo + m, xo:xo + m], matrix[xo:xo + m, wo:wo + w] = top[:, :m], top[:, m:]
+            matrix[xs + xo:xs + xo + m, xo:xo + m], matrix[xs + xo:xs + xo + m, wo:wo + w] = bottom[:, :m], bottom[:, m:]
+            xo, wo = xo + m, wo + w
+        self._matrix, self._sizes, self._xs = matrix, sizes, xs
+        self._sources = [s._matrix for s in self.streams]
+        self._v = _aligned(1, 2 * xs)[0]
+        self._tmp = np.empty(xs)
+
+    def advance(self, first_step: int, accs: list, kick: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``AxialStream.advance`` of every plane at once: ``accs`` one u series per plane, one
+        ``kick`` series for all; returns each plane's (η, η̇)."""
+        if any(a is not b for a, b in zip(self._sources, (s._matrix for s in self.streams))):
+            self._build()  # a plane's harmonics changed (set_harmonics)
+        if isinstance(first_step, bool) or not isinstance(first_step, (int, np.integer)) or first_step < 0:
+            raise ParameterError("first_step", first_step, "must be an integer >= 0 (the index of the first step)")
+        kick = _check_series("kick", kick)
+        count, xs = kick.size, self._xs
+        accs = [_check_series("acc", a, count) for a in accs]
+        if count == 0:
+            return [(np.empty((0, s.num_modes)), np.empty((0, s.num_modes))) for s in self.streams]
+        work = _aligned(count + 1, self._matrix.shape[1])[:count + 1]
+        xo, wo = 0, xs
+        for s, acc, (m, w) in zip(self.streams, accs, self._sizes):
+            s._inputs(int(first_step), acc, work[:count, wo:wo + w])
+            work[0, xo:xo + m] = s._x
+            xo, wo = xo + m, wo + w
+        matrix, v, tmp = self._matrix, self._v, self._tmp
+        top, bottom = v[:xs], v[xs:]
+        dot, multiply, add = np.dot, np.multiply, np.add
+        for row, kappa, nxt in zip(work[:count], kick.tolist(), work[1:, :xs]):
+            dot(matrix, row, out=v)
+            multiply(bottom, kappa, out=tmp)
+            add(top, tmp, out=nxt)
+        out, xo = [], 0
+        for s, (m, _) in zip(self.streams, self._sizes):
+            n = s.num_modes
+            s._x[:] = work[count, xo:xo + m]
+            out.append((work[1:, xo:xo + n].copy(), work[1:, xo + n:xo + m].copy()))
+            xo += m
+        return out

@@ -280,7 +280,7 @@ class FrameSinks:
             values.update({"recorded_messages": str(rec.messages_written), "dropped_messages": str(rec.messages_dropped),
                            "recording_error": str(rec.error) if rec.error else ""})
         statuses = diagnostics.mode_statuses(prefix, eng.margins, eng.config["stability.tolerance"])
-        if len(eng.planes) > 1 or eng.geometry.axial_loaded:
+        if self.pub_floquet is not None:
             statuses += floquet_statuses(prefix, self.floquet.result, self.floquet.error)
         statuses.append(diagnostics.simulator_status(prefix, reasons, self.paused, values))
         self._publish(self.pub_diagnostics, self.topics["diagnostics"], diagnostics.array(now, statuses), now, send,

@@ -18,6 +18,14 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
 from ftrm_ros.ros.messages import multiarray
 from ftrm_ros.sim.floquet_margins import QUANTITIES, floquet_of_config, needs_search
+from ftrm_ros.sim.geometry import geometry
+
+
+def floquet_wanted(config: dict) -> bool:
+    """Whether a configuration has ``stability/floquet`` and the Floquet statuses: any but the
+    paper's (one joint, one plane, no axial load), whose outputs stay exactly as they were."""
+    geo = geometry(config)
+    return geo.axial_loaded or len(geo.planes) > 1 or geo.joints != ("stage",)
 
 
 class FloquetMonitor:
@@ -95,7 +103,7 @@ def statuses(prefix: str, result, error: str) -> list[DiagnosticStatus]:
         st.level = DiagnosticStatus.ERROR if inside else DiagnosticStatus.OK
         st.message = (f"inside an instability tongue: vibration grows like exp({p.exponent:.4g} t)" if inside
                       else "outside every instability tongue" if p.margin != float("inf")
-                      else "no periodic axial load: no instability tongue")
+                      else "no instability tongue near the disturbance frequency")
         st.values = [KeyValue(key="exponent [1/s]", value=f"{p.exponent:.6g}"),
                      KeyValue(key="tongue_margin [rad/s]", value=f"{p.margin:.6g}"),
                      KeyValue(key="modes", value=str(p.modes))]

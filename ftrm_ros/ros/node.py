@@ -45,7 +45,7 @@ from ftrm_ros.bag.reader import message_class
 from ftrm_ros.model.errors import ParameterError
 from ftrm_ros.ros import diagnostics, params, realtime
 from ftrm_ros.ros.emit import DIAGNOSTICS_RATE_HZ, RARE_RATES_HZ, FrameSinks
-from ftrm_ros.ros.floquet import FloquetMonitor
+from ftrm_ros.ros.floquet import FloquetMonitor, floquet_wanted
 from ftrm_ros.ros.floquet import message as floquet_message
 from ftrm_ros.ros.messages import BeamMarker, descriptor, stamp
 from ftrm_ros.ros.outbox import Outbox
@@ -229,14 +229,19 @@ class SimNode(FrameSinks, Node):
         self.topics: dict[str, str] = {}  # role -> resolved name
         self.publishers_by_role = {}
         for t in TOPICS:
-            if t.direction == "out" and t.role != "clock":
+            if t.direction == "out" and t.role not in ("clock", "floquet"):
                 pub = self.create_publisher(message_class(t.type), t.name, _QOS[t.qos])
                 self.publishers_by_role[t.role] = pub
                 self.topics[t.role] = pub.topic_name
         p = self.publishers_by_role
         self.pub_deflection, self.pub_position, self.pub_joints = p["deflection"], p["position"], p["joints"]
         self.pub_modes, self.pub_margins, self.pub_diagnostics = p["modes"], p["margins"], p["diagnostics"]
-        self.pub_marker, self.pub_floquet = p["marker"], p["floquet"]
+        self.pub_marker = p["marker"]
+        # stability/floquet exists once the arm is in three axes (below); /clock once it is on.
+        self.pub_floquet = None
+        self.topics["floquet"] = self.resolve_topic_name(BY_ROLE["floquet"].name)
+        if floquet_wanted(self.engine.config):
+            self._floquet_publisher()
         # /clock is advertised once it is on (sim.publish_clock, default on), then kept.
         self.pub_clock = None
         self.topics["clock"] = self.resolve_topic_name(BY_ROLE["clock"].name)
@@ -269,6 +274,18 @@ class SimNode(FrameSinks, Node):
                 self._stream_publishers.add(self.pub_clock)
         return self.pub_clock
 
+    def _floquet_publisher(self):
+        """The stability/floquet publisher (and its recorded channel), created the first time the
+        configuration leaves the paper's single plane without axial load (then kept): the paper's
+        configuration keeps exactly its outputs."""
+        if self.pub_floquet is None:
+            t = BY_ROLE["floquet"]
+            self.pub_floquet = self.create_publisher(message_class(t.type), t.name, _QOS[t.qos])
+            self.publishers_by_role["floquet"] = self.pub_floquet
+            if getattr(self, "recorder", None) is not None:
+                self.recorder.add_topic(self.topics["floquet"], message_class(t.type), _QOS[t.qos])
+        return self.pub_floquet
+
     def _default_recorder(self, path: str):
         from ftrm_ros.bag.writer import McapRecorder
         return McapRecorder(path, on_error=lambda err: self.get_logger().error(f"recording stopped: {err}"),
@@ -277,8 +294,9 @@ class SimNode(FrameSinks, Node):
 
     def _register_recording(self) -> None:
         rec = self.recorder
-        for t in TOPICS:  # every topic of the table, in its order
-            rec.add_topic(self.topics[t.role], message_class(t.type), _QOS[t.qos])
+        for t in TOPICS:  # every topic of the table, in its order (stability/floquet once it exists)
+            if t.role != "floquet" or self.pub_floquet is not None:
+                rec.add_topic(self.topics[t.role], message_class(t.type), _QOS[t.qos])
         rec.write_metadata("ftrm_ros.sim.parameters", {k: json.dumps(v) for k, v in self.engine.config.items()})
 
     def _record(self, topic: str, msg) -> None:
@@ -336,10 +354,12 @@ class SimNode(FrameSinks, Node):
             if changes:
                 with self._queue_lock:
                     try:
-                        self.engine.check({**self._queued_params, **changes})
+                        candidate = self.engine.check({**self._queued_params, **changes})
                     except ParameterError as err:
                         raise params.reword(err, changes) from None
                     self._queued_params.update(changes)
+                if floquet_wanted(candidate):
+                    self._floquet_publisher()  # before a reset makes the arm carry an axial load
             if changes.get("sim.publish_clock"):
                 self._clock_publisher()  # here, on the executor's thread, before the change applies
         except ParameterError as err:
@@ -472,6 +492,8 @@ class SimNode(FrameSinks, Node):
             self._publish_floquet()
 
     def _publish_floquet(self) -> None:
+        if self.pub_floquet is None:
+            return
         self._publish(self.pub_floquet, self.pub_floquet.topic_name, floquet_message(self.floquet.result))
 
     def _run_loop(self) -> None:

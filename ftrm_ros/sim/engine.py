@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from ftrm_ros.model.axial_stream import AxialStreams
 from ftrm_ros.model.errors import ParameterError
 from ftrm_ros.model.stability import is_large_deflection
 from ftrm_ros.sim.frames import Boundary, Frame
@@ -174,6 +175,8 @@ class Engine:
         self.dt = c["sim.dt"]
         static = geo.static_axial
         self._streams = [make_stream(p, c, static, initial_state(p, c, static)) for p in planes]
+        axial = len(planes) > 1 and all(p.axial is not None for p in planes)
+        self._fused = AxialStreams(self._streams) if axial else None
         self._legacy()
         self.step_index = 0
         joints = len(geo.joints)
@@ -275,12 +278,22 @@ class Engine:
         """Joint ``j`` holds exactly where it is, at rest: its servo commands exactly 0."""
         return self.joint_velocity0[j] == 0.0 and self.joint_position0[j] == self._hold[j]
 
+    def _target_reached(self, j: int) -> bool:
+        """Joint ``j`` rests exactly on a setpoint without feed-forward (or on none): its servo
+        commands exactly 0 for any number of steps."""
+        ref = self.references[j]
+        if self.joint_velocity0[j] != 0.0:
+            return False
+        return ref is None or (ref.times.size == 1 and ref.velocities is None and ref.accelerations is None
+                               and float(ref.positions[0]) == self.joint_position0[j])
+
     def _joint_block(self, j: int, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """s̈0, s0, ṡ0 after each step and s̈0 after the block's last step, for joint ``j``."""
         dt, c = self.dt, self.config
         profile, moving = c["motion.profile"], j == self.geometry.motion_joint
         holds = profile == "hold" or (profile in ("constant_acceleration", "constant_velocity") and not moving)
-        if (profile == "constant_acceleration" and moving) or (holds and self._at_rest(j)):
+        if (profile == "constant_acceleration" and moving) or (holds and self._at_rest(j)) \
+                or (profile == "setpoint" and self._target_reached(j)):
             # s̈0 = a (or 0 at rest), no servo: no call per step. v += a dt and s += v dt + ½ a dt²
             # step after step, as running sums (np.cumsum adds in order, so these are the loop's
             # own roundings, whatever the block).
@@ -292,16 +305,38 @@ class Engine:
             velocities = velocities[1:]
             self.joint_position0[j], self.joint_velocity0[j] = float(positions[-1]), float(velocities[-1])
             return acc, positions, velocities, acc
+        return self._servo_block(j, steps, profile, moving)
+
+    def _servo_block(self, j: int, steps: int, profile: str, moving: bool) -> tuple:
+        """``_joint_block`` through the servo, step after step: ``_profile_acceleration``'s and
+        ``_servo``'s arithmetic, the operations in the same order, with the configuration read once."""
+        c, dt, first = self.config, self.dt, self.step_index
+        ws = c["stage.servo_bandwidth"]
+        two_ws, ws2 = 2.0 * ws, ws * ws
+        limit = c["stage.max_acceleration"]
+        low = -limit
+        p, v = self.joint_position0[j], self.joint_velocity0[j]
+        ref = self.references[j] if profile == "setpoint" else None
+        target_v = self._signed("motion.velocity") if profile == "constant_velocity" and moving else None
+        hold = self._hold[j]
         acc, positions, velocities = [], [], []
-        for _ in range(steps):
-            a = self._profile_acceleration(j)
-            self.joint_position0[j] += self.joint_velocity0[j] * dt + 0.5 * a * dt * dt
-            self.joint_velocity0[j] += a * dt
-            self.step_index += 1  # the servo of the reference reads the time of the next step
+        for i in range(steps):
+            if target_v is not None:
+                a = two_ws * (target_v - v)
+            elif ref is not None:
+                r, rd, rdd = ref.at((first + i) * dt)
+                a = rdd + two_ws * (rd - v) + ws2 * (r - p)
+            elif profile == "setpoint":
+                a = 0.0 + two_ws * (0.0 - v) + ws2 * (p - p)
+            else:
+                a = 0.0 + two_ws * (0.0 - v) + ws2 * (hold - p)
+            a = min(max(a, low), limit)
+            p += v * dt + 0.5 * a * dt * dt
+            v += a * dt
             acc.append(a)
-            positions.append(self.joint_position0[j])
-            velocities.append(self.joint_velocity0[j])
-        self.step_index -= steps
+            positions.append(p)
+            velocities.append(v)
+        self.joint_position0[j], self.joint_velocity0[j] = p, v
         return np.array(acc), np.array(positions), np.array(velocities), None
 
     def advance(self, steps: int) -> Frame:
@@ -326,10 +361,12 @@ class Engine:
             else:  # what the servo commands after each step: the next step's s̈0
                 after.append(np.concatenate([block[0][1:], [self._profile_acceleration(j)]]))
         kick = self._axial_kicks(first, steps, acc)
-        modal = []
-        for plane, stream in zip(self.planes, self._streams):
-            u = transverse_input(plane, acc, steps)
-            modal.append(stream.advance(first, u) if plane.axial is None else stream.advance(first, u, kick))
+        inputs = [transverse_input(plane, acc, steps) for plane in self.planes]
+        if self._fused is not None:  # every plane under the axial load: one product a step
+            modal = self._fused.advance(first, inputs, kick)
+        else:
+            modal = [stream.advance(first, u) if plane.axial is None else stream.advance(first, u, kick)
+                     for plane, stream, u in zip(self.planes, self._streams, inputs)]
         frame = self._frame(first, modal, [b[1] for b in joints], [b[2] for b in joints], after)
         peak = float(np.abs(frame.tip).max())
         if peak > self.peak_tip_deflection:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ftrm_ros.model.floquet import HillSystem, characteristic_exponent, floquet_margin
+from ftrm_ros.model.floquet import HillSystem, floquet_margin
 
 #: Tongues of order up to this are examined (k = 1: ε ≈ 2Ω_n, the principal ones; k = 2: ε ≈ Ω_n).
 MAX_ORDER = 2
@@ -49,8 +49,9 @@ def _static_exponent(system: HillSystem, mean: float) -> float:
 
 
 def plane_floquet(plane: str, system: HillSystem, mean: float, amplitude: float, frequency: float) -> PlaneFloquet:
-    """One plane: ``amplitude`` is the acceleration amplitude a1 [m/s²] of the periodic part at
-    ``frequency`` ε [rad/s] (0: none)."""
+    """One plane: ``amplitude`` is the displacement amplitude γ [m] of the carriage's shake along
+    the arm at ``frequency`` ε [rad/s] (0: none): a1 = γε², and the tongue edges are those at this
+    γ (the drive's error keeps its amplitude while ε moves)."""
     if amplitude == 0.0 or frequency <= 0.0:
         return PlaneFloquet(plane, _static_exponent(system, mean) + 0.0, math.inf, 0)
     static = system.static_frequencies(mean)
@@ -58,15 +59,15 @@ def plane_floquet(plane: str, system: HillSystem, mean: float, amplitude: float,
     if keep == 0:
         return PlaneFloquet(plane, _static_exponent(system, mean), math.inf, 0)
     sub = HillSystem(system.omega[:keep], system.zeta[:keep], system.geometric[:keep, :keep])
-    result = floquet_margin(sub, mean, abs(amplitude), frequency, kind="acceleration", max_order=MAX_ORDER)
-    return PlaneFloquet(plane, characteristic_exponent(sub, mean, abs(amplitude), frequency), result.margin, keep)
+    result = floquet_margin(sub, mean, abs(amplitude), frequency, kind="displacement", max_order=MAX_ORDER)
+    return PlaneFloquet(plane, result.exponent, result.margin, keep)
 
 
 def configuration_floquet(config: dict, geometry, planes, constant_axial: float) -> list[PlaneFloquet]:
     """Every simulated plane of an engine configuration (``Engine.floquet`` gives the arguments)."""
     sign = geometry.disturbance_sign(geometry.axis)
     gamma, eps = config["disturbance.amplitude"], config["disturbance.frequency"]
-    amplitude = gamma * eps * eps if sign else 0.0
+    amplitude = gamma if sign else 0.0
     out = []
     for plane in planes:
         if plane.axial is None:  # no axial load at all: the modes' own decay, no tongue

@@ -78,7 +78,8 @@ def read_run(path: str | Path) -> RecordedRun:
             elif role in ("setpoint", "trajectory"):
                 run.inputs.setdefault(now, []).append((role, msg))
             elif role == "deflection":
-                run.tip.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, msg.vector.y))
+                v = msg.vector
+                run.tip.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, (v.x, v.y, v.z)))
         run.truncated = recording.truncated
     if not run.initial:
         raise ValueError(f"{path}: no parameter set recorded (not an ftrm_ros sim recording?)")
@@ -124,11 +125,11 @@ def resimulate(path: str | Path) -> Comparison:
         steps = max(1, -(-(min(upcoming, end_ns + dt_ns) - now) // dt_ns))
         frame = engine.advance(steps)
         stamps = offset_ns + frame.steps * dt_ns
-        for stamp_ns, w in zip(stamps.tolist(), frame.tip.tolist()):
-            for recorded_w in recorded.get(stamp_ns, ()):
+        for stamp_ns, w in zip(stamps.tolist(), frame.deflection.tolist()):
+            for recorded_w in recorded.get(stamp_ns, ()):  # the whole tip deflection (x, y, z)
                 compared += 1
-                worst = max(worst, abs(w - recorded_w))
-                identical &= w == recorded_w
+                worst = max(worst, *(abs(a - b) for a, b in zip(w, recorded_w)))
+                identical &= tuple(w) == tuple(recorded_w)
         now = int(stamps[-1])
     return Comparison(compared, worst, identical, run.truncated)
 

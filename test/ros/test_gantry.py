@@ -128,3 +128,64 @@ def test_live_refusal_names_the_axis_and_applies_nothing(ros):
     result = set_parameter(probe, "beam.thickness_axis", "+z")
     assert not result.successful and "beam.thickness_axis" in result.reason and "perpendicular" in result.reason
     assert (dict(sim.engine.config), sim.engine.pending_reset) == before
+
+
+def test_a_recorded_gantry_run_resimulates_bit_for_bit(ros, tmp_path):
+    """Setpoints of three joints, a trajectory naming z only, a change into the tongue and a reset:
+    the re-simulation reproduces every recorded tip deflection (x, y, z) exactly."""
+    from builtin_interfaces.msg import Duration
+    from std_srvs.srv import Trigger
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from ftrm_ros.tools.resim import resimulate
+    path = tmp_path / "gantry.mcap"
+    probe = ros.probe()
+    sim = gantry(ros, "-p", f"record.path:={path}", "-p", "sim.publish_rate:=250.0")
+    pub = probe.create_publisher(JointTrajectoryPoint, "/stage/setpoint", 10)
+    traj = probe.create_publisher(JointTrajectory, "/stage/trajectory", 10)
+    ros.wait_for(lambda: pub.get_subscription_count() and traj.get_subscription_count()
+                 and sim.count_publishers("/stage/setpoint") and sim.count_publishers("/stage/trajectory"),
+                 TIMEOUT, what="matched")
+
+    def steps(n):
+        start = sim.engine.step_index
+        ros.wait_for(lambda: sim.engine.step_index > start + n, TIMEOUT, what=f"{n} steps")
+
+    for k in range(1, 4):
+        pub.publish(JointTrajectoryPoint(positions=[0.01 * k, -0.005 * k, 0.002 * k]))
+        ros.wait_for(lambda k=k: sim.engine.references[1] is not None
+                     and sim.engine.references[1].positions[0] == -0.005 * k, TIMEOUT, what=f"setpoint {k}")
+        steps(60)
+    traj.publish(JointTrajectory(joint_names=["z"], points=[
+        JointTrajectoryPoint(positions=[0.0], time_from_start=Duration(sec=0)),
+        JointTrajectoryPoint(positions=[0.03], time_from_start=Duration(nanosec=200_000_000))]))
+    ros.wait_for(lambda: sim.engine.references[2].times.size > 1, TIMEOUT, what="trajectory applied")
+    steps(100)
+    assert set_parameter(probe, "disturbance.frequency", 32.4529).successful
+    steps(100)
+    assert call_service(probe.create_client(Trigger, "/reset"), Trigger.Request(), TIMEOUT).success
+    ros.wait_for(lambda: sim.engine.step_index < 50, TIMEOUT, what="reset")
+    steps(150)
+    sim.close()
+    result = resimulate(path)
+    assert result.compared >= 100 and not result.truncated
+    assert result.identical, f"max difference {result.max_difference}"
+
+
+def test_the_papers_configuration_has_no_floquet_topic_until_a_change_loads_the_arm_axially(ros):
+    """The default keeps exactly its outputs; turning the arm to hang (beam.axis −z, applied at the
+    reset) advertises stability/floquet at once and publishes the hanging arm's margins."""
+    from std_msgs.msg import Float64MultiArray
+    from std_srvs.srv import Trigger
+    probe = ros.probe()
+    floquet = latched(probe, Float64MultiArray, "/stability/floquet")
+    sim = start_sim(ros)
+    ros.wait_for(lambda: probe.count_publishers("/tip/deflection") == 1, TIMEOUT, what="the sim discovered")
+    assert sim.pub_floquet is None and probe.count_publishers("/stability/floquet") == 0
+    assert set_parameter(probe, "beam.axis", "-z").successful
+    ros.wait_for(lambda: probe.count_publishers("/stability/floquet") == 1, TIMEOUT, what="floquet advertised")
+    assert call_service(probe.create_client(Trigger, "/reset"), Trigger.Request(), TIMEOUT).success
+    ros.wait_for(lambda: floquet.messages, TIMEOUT, floquet.event, "the hanging arm's margins")
+    mu, margin = floquet.messages[-1].data  # the disturbance shakes along y: no periodic axial load
+    assert mu == pytest.approx(0.0, abs=1e-9) and margin == math.inf
+    assert sim.engine.geometry.static_axial == 9.81

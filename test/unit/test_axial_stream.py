@@ -294,3 +294,36 @@ def test_bad_input_is_named(paper):
     assert np.array_equal(stream.state, np.zeros((5, 2)))  # nothing stepped
     eta, eta_dot = stream.advance(0, [], [])
     assert eta.shape == eta_dot.shape == (0, 5)
+
+
+def test_fused_planes_equal_the_planes_stepped_one_by_one_and_any_cut(paper):
+    """AxialStreams (one block-diagonal product a step) against each plane's own AxialStream:
+    within rounding of the peak; and block-independent to the bit itself."""
+    from ftrm_ros.model.axial_stream import AxialStreams
+    width = build_axial_model(BeamParams(), plane="width")
+    rng = np.random.default_rng(7)
+    steps, eps = 3000, 32.45
+    kick = ripple_kicks(0.001, eps, steps)
+    accs = [rng.normal(0.0, 0.5, steps), np.full(steps, 9.81)]
+    harmonics = [((0.001, 20.0, 0.3),), ()]
+
+    def streams():
+        out = []
+        for model, h, start in zip((paper, width), harmonics, (0.001, -0.0002)):
+            state = np.zeros((5, 2))
+            state[0, 0] = start
+            out.append(AxialStream(model, DT, G, h, state))
+        return out
+
+    alone = [s.advance(0, a, kick) for s, a in zip(streams(), accs)]
+    fused = AxialStreams(streams()).advance(0, accs, kick)
+    for (eta, eta_dot), (f_eta, f_dot) in zip(alone, fused):
+        assert np.abs(f_eta - eta).max() <= 1e-13 * np.abs(eta).max()
+        assert np.abs(f_dot - eta_dot).max() <= 1e-13 * np.abs(eta_dot).max()
+    parts, whole = AxialStreams(streams()), AxialStreams(streams())
+    first = parts.advance(0, [a[:1] for a in accs], kick[:1])
+    second = parts.advance(1, [a[1:1234] for a in accs], kick[1:1234])
+    third = parts.advance(1234, [a[1234:] for a in accs], kick[1234:])
+    for p, (eta, eta_dot) in enumerate(whole.advance(0, accs, kick)):
+        assert np.array_equal(np.concatenate([first[p][0], second[p][0], third[p][0]]), eta)
+        assert np.array_equal(np.concatenate([first[p][1], second[p][1], third[p][1]]), eta_dot)
