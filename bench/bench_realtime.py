@@ -115,9 +115,19 @@ class TipLog(GraphNode):
         self.event.set()
 
 
+#: ``--params-file`` arguments of every node run (``--params-file``, e.g. config/gantry.yaml).
+PARAMS_FILES: list[str] = []
+
+
 def node_command(params: dict, record_dir: Path | None, baseline: tuple[str, str] | None) -> list:
     """The node's command line: the installed `sim`, or ``python -c`` importing ``module``'s main
-    from the ``src`` tree of ``baseline = (src, module)``."""
+    from the ``src`` tree of ``baseline = (src, module)``; every ``PARAMS_FILES`` first."""
+    cmd = _node_command(params, record_dir, baseline)
+    at = cmd.index("--ros-args") + 1
+    return cmd[:at] + sum((["--params-file", f] for f in PARAMS_FILES), []) + cmd[at:]
+
+
+def _node_command(params: dict, record_dir: Path | None, baseline: tuple[str, str] | None) -> list:
     params = dict(params)
     if record_dir is not None:
         params["record.path"] = f"{record_dir}/"  # a folder: the run gets its own file
@@ -212,7 +222,7 @@ def measure(params: dict, seconds: float, record_dir: Path | None, baseline=None
 
 def run_all(args) -> dict:
     """Every configuration (and the baseline) without and with recording, interleaved per round."""
-    variants = [(name, params, None) for name, params in CONFIGS.items()]
+    variants = [(name, params, None) for name, params in CONFIGS.items() if not args.only or name in args.only]
     if args.baseline_src:
         variants.append((BASELINE, {}, (str(Path(args.baseline_src).resolve()), args.baseline_module)))
     runs: dict = {}
@@ -304,7 +314,12 @@ def main(argv=None) -> int:
     parser.add_argument("--check", action="store_true", help="exit 1 when the default misses a target")
     parser.add_argument("--baseline-src", help="source tree of an older node (put first on sys.path)")
     parser.add_argument("--baseline-module", default="ftrm_ros.tools.sim", help="module of the baseline's main()")
+    parser.add_argument("--only", action="append", default=[], choices=list(CONFIGS),
+                        help="measure only these configurations (repeatable; default: all)")
+    parser.add_argument("--params-file", action="append", default=[],
+                        help="a params file for every node run (e.g. config/gantry.yaml; repeatable)")
     args = parser.parse_args(argv)
+    PARAMS_FILES[:] = [str(Path(f).resolve()) for f in args.params_file]
     if args.quick:
         args.seconds, args.repeats = 5.0, 1
     if args.seconds <= 0 or args.repeats < 1:

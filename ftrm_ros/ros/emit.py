@@ -126,7 +126,7 @@ class FrameSinks:
                  record: bool = True) -> None:
         """Publish ``msg`` (``_send``, unless not ``send``) and, unless not ``record``, record it
         at ``at_ns`` (default: now), serialised once; a Foxglove client gets it too."""
-        data = msg if self.recorder is None and self.viz is None else serialize_message(msg)
+        data = msg if isinstance(msg, bytes) or (self.recorder is None and self.viz is None) else serialize_message(msg)
         if send:
             self._send(pub, data)
         log_time = max(self.now_ns if at_ns is None else at_ns, 1)
@@ -236,7 +236,7 @@ class FrameSinks:
 
     def _publish_marker(self, now: int, carriage: np.ndarray, plane_eta: list, send: bool = True) -> None:
         eng = self.engine
-        marker = self._marker.message(eng, eng.margins_version, now, carriage, plane_eta)
+        marker = self._marker.encode(eng, eng.margins_version, now, carriage, plane_eta)
         self._publish(self.pub_marker, self.pub_marker.topic_name, marker, now, send)
 
     def _publish_margins(self, at_ns: int | None = None, send: bool = True) -> None:

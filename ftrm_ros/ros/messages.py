@@ -6,6 +6,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import Marker
 
@@ -56,34 +57,65 @@ class BeamMarker:
     w_p(x) = Σ φ_n(x)/φ_n(L)·η_pn (the modes' shape ratios) along its direction e_p. In the default
     configuration: x along the beam, y = s + w(x), z = 0.
 
-    Built once per model (``version`` changes when the model does); each call refills the stamp
-    and the points."""
+    Built once per model (``version`` changes when the model does): the message, and its CDR bytes
+    as a template in which the stamp and the points sit at fixed offsets (found by serialising
+    sentinel values once). ``encode`` patches those bytes (a few µs); ``message`` refills the
+    message object (~50 µs, and ~50 µs more to serialise it)."""
 
     def __init__(self):
         self._version = None
 
-    def message(self, engine, version, now_ns: int, carriage, plane_eta) -> Marker:
-        """``carriage`` (3,) the carriage's world position, ``plane_eta`` each plane's η (n,)."""
-        if self._version != version:
-            length = engine.modal.beam.length
-            x = np.linspace(0.0, length, MARKER_POINTS)
-            self._shapes = [plane.modal.shape_ratio(x) for plane in engine.planes]  # (n, points) each
-            self._along = np.outer(x, engine.geometry.axis.vector)  # (points, 3)
-            self._directions = [plane.direction for plane in engine.planes]
-            marker = Marker()
-            marker.header.frame_id = "world"
-            marker.ns, marker.id = "ftrm_beam", 0
-            marker.type, marker.action = Marker.LINE_STRIP, Marker.ADD
-            marker.pose.orientation.w = 1.0
-            marker.scale.x = 0.005
-            marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.2, 0.6, 1.0, 1.0
-            marker.points = [Point(x=0.0, y=0.0, z=0.0) for _ in x]
-            self._marker, self._version = marker, version
-        marker = self._marker
-        marker.header.stamp = stamp(now_ns)
+    def _build(self, engine, version) -> None:
+        length = engine.modal.beam.length
+        x = np.linspace(0.0, length, MARKER_POINTS)
+        self._shapes = [plane.modal.shape_ratio(x) for plane in engine.planes]  # (n, points) each
+        self._along = np.outer(x, engine.geometry.axis.vector)  # (points, 3)
+        self._directions = [plane.direction for plane in engine.planes]
+        marker = Marker()
+        marker.header.frame_id = "world"
+        marker.ns, marker.id = "ftrm_beam", 0
+        marker.type, marker.action = Marker.LINE_STRIP, Marker.ADD
+        marker.pose.orientation.w = 1.0
+        marker.scale.x = 0.005
+        marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.2, 0.6, 1.0, 1.0
+        # Sentinels: every point coordinate a distinct value, to find where the points' bytes are.
+        sentinel = [1e300 * (1.0 + 1e-3 * k) for k in range(3 * MARKER_POINTS)]
+        marker.points = [Point(x=sentinel[3 * i], y=sentinel[3 * i + 1], z=sentinel[3 * i + 2])
+                         for i in range(MARKER_POINTS)]
+        marker.header.stamp.sec, marker.header.stamp.nanosec = 0x5A5A5A5A, 0x3C3C3C3C
+        template = bytearray(serialize_message(marker))
+        first = bytes(np.array(sentinel, dtype="<f8").tobytes())
+        self._points_at = template.find(first)
+        self._stamp_at = template.find(np.array([0x5A5A5A5A, 0x3C3C3C3C], dtype="<u4").tobytes())
+        if self._points_at < 0 or self._stamp_at < 0:  # never expected: the layout is fixed
+            raise RuntimeError("beam marker: the points or the stamp were not found in its CDR bytes")
+        self._template = template
+        marker.points = [Point(x=0.0, y=0.0, z=0.0) for _ in x]
+        self._marker, self._version = marker, version
+
+    def _points(self, carriage, plane_eta) -> np.ndarray:
         xyz = self._along + np.asarray(carriage, dtype=float)[None, :]
         for shape, direction, eta in zip(self._shapes, self._directions, plane_eta):
             xyz[:, direction.index] += direction.sign * (shape.T @ eta)
-        for point, (px, py, pz) in zip(marker.points, xyz.tolist()):
+        return xyz
+
+    def message(self, engine, version, now_ns: int, carriage, plane_eta) -> Marker:
+        """``carriage`` (3,) the carriage's world position, ``plane_eta`` each plane's η (n,)."""
+        if self._version != version:
+            self._build(engine, version)
+        marker = self._marker
+        marker.header.stamp = stamp(now_ns)
+        for point, (px, py, pz) in zip(marker.points, self._points(carriage, plane_eta).tolist()):
             point.x, point.y, point.z = px, py, pz
         return marker
+
+    def encode(self, engine, version, now_ns: int, carriage, plane_eta) -> bytes:
+        """The CDR bytes of ``message(...)`` (the same fields; padding bytes as rclpy left them)."""
+        if self._version != version:
+            self._build(engine, version)
+        buf = bytearray(self._template)
+        sec, nanosec = divmod(int(now_ns), 1_000_000_000)
+        buf[self._stamp_at:self._stamp_at + 8] = np.array([sec, nanosec], dtype="<u4").tobytes()
+        points = self._points(carriage, plane_eta).astype("<f8").tobytes()
+        buf[self._points_at:self._points_at + len(points)] = points
+        return bytes(buf)
