@@ -296,6 +296,7 @@ class AxialStreams:
         self._sources = [s._matrix for s in self.streams]
         self._v = _aligned(1, 2 * xs)[0]
         self._tmp = np.empty(xs)
+        self._work = _aligned(2, matrix.shape[1])  # rows (x_k, w_k), kept for blocks up to KEPT_WORK_ROWS
 
     def advance(self, first_step: int, accs: list, kick: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """``AxialStream.advance`` of every plane at once: ``accs`` one u series per plane, one
@@ -309,7 +310,11 @@ class AxialStreams:
         accs = [_check_series("acc", a, count) for a in accs]
         if count == 0:
             return [(np.empty((0, s.num_modes)), np.empty((0, s.num_modes))) for s in self.streams]
-        work = _aligned(count + 1, self._matrix.shape[1])[:count + 1]
+        if self._work.shape[0] < count + 1:
+            work = _aligned(count + 1, self._matrix.shape[1])
+            if count + 1 <= KEPT_WORK_ROWS:
+                self._work = work
+        work = self._work[:count + 1] if self._work.shape[0] >= count + 1 else work[:count + 1]
         xo, wo = 0, xs
         for s, acc, (m, w) in zip(self.streams, accs, self._sizes):
             s._inputs(int(first_step), acc, work[:count, wo:wo + w])

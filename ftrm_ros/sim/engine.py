@@ -48,6 +48,14 @@ from ftrm_ros.sim.planes import (
 from ftrm_ros.sim.reference import Reference
 
 
+def _columns(arrays: list) -> np.ndarray:
+    """(N, J) from J arrays of (N,) (``np.stack(axis=1)`` without its per-call overhead)."""
+    out = np.empty((arrays[0].size, len(arrays)))
+    for j, a in enumerate(arrays):
+        out[:, j] = a
+    return out
+
+
 class Engine:
     """Steps the FTRM on a fixed dt grid; all physics from ``ftrm_ros.model``.
 
@@ -298,6 +306,11 @@ class Engine:
             # step after step, as running sums (np.cumsum adds in order, so these are the loop's
             # own roundings, whatever the block).
             a = float(self._signed("motion.acceleration")) if moving and profile == "constant_acceleration" else 0.0
+            if a == 0.0 and self.joint_velocity0[j] == 0.0:  # at rest: what the running sums below give
+                p = self.joint_position0[j] + 0.0
+                self.joint_position0[j], self.joint_velocity0[j] = p, 0.0
+                zeros = np.zeros(steps)
+                return zeros, np.full(steps, p), zeros, zeros
             acc = np.full(steps, a)
             velocities = np.cumsum(np.concatenate(([self.joint_velocity0[j]], np.full(steps, a * dt))))
             increments = velocities[:-1] * dt + 0.5 * a * dt * dt
@@ -434,8 +447,8 @@ class Engine:
         tip_position += deflection
         return Frame(steps=steps, stage_position=pos[0], stage_velocity=vel[0], stage_acceleration=acc[0],
                      drive_force=effort[0], eta=modal[0][0], eta_dot=modal[0][1], tip=tips[0],
-                     joint_position=np.stack(pos, axis=1), joint_velocity=np.stack(vel, axis=1),
-                     joint_effort=np.stack(effort, axis=1), carriage=carriage, deflection=deflection,
+                     joint_position=_columns(pos), joint_velocity=_columns(vel),
+                     joint_effort=_columns(effort), carriage=carriage, deflection=deflection,
                      tip_position=tip_position, plane_eta=tuple(m[0] for m in modal), axial=axial)
 
     def _effort(self, j: int, acc: np.ndarray, eta_ddot: list) -> np.ndarray:
