@@ -14,7 +14,8 @@ and says so. Writes, into DIR (default: the recording's folder), for a file ``NA
   spectrum of w with every natural frequency ω_n and the disturbance frequency ε marked;
 - ``NAME_series.csv``: one row per recorded stamp of the high-rate streams, columns
   ``t_s`` (the header stamp, exact to the ns), ``tip_deflection_m`` (``/tip/deflection``
-  vector.y), ``tip_position_m`` (``/tip/position`` point.y, s + w), ``stage_position_m``,
+  vector.y; in three axes the component along ``beam.thickness_axis``), ``tip_position_m``
+  (``/tip/position`` point.y, s + w; likewise), ``stage_position_m`` (the first joint),
   ``stage_velocity_m_s``, ``drive_force_N`` (``/joint_states`` position, velocity, effort);
   values as recorded (shortest round-trip decimal), an empty field where a stream has no sample;
 - ``NAME_summary.txt`` (also printed): peak and RMS tip deflection, the peak after the settling
@@ -294,9 +295,11 @@ class _Scan:
         """Keep what the report needs of the decoded message ``msg`` of topic role ``role``
         (``ftrm_ros.ros.topics``), logged at ``log_time`` [ns]; other roles are ignored."""
         if role == "deflection":
-            self.deflection[_ns(msg.header.stamp)] = float(msg.vector.y)
+            v = msg.vector
+            self.deflection[_ns(msg.header.stamp)] = (float(v.x), float(v.y), float(v.z))
         elif role == "position":
-            self.position[_ns(msg.header.stamp)] = float(msg.point.y)
+            p = msg.point
+            self.position[_ns(msg.header.stamp)] = (float(p.x), float(p.y), float(p.z))
         elif role == "joints":
             self.joints[_ns(msg.header.stamp)] = (_first(msg.position), _first(msg.velocity),
                                                   _first(msg.effort))
@@ -348,15 +351,26 @@ def _no_deflection_error(rec: McapRecording) -> ReportError:
                        f"{where}; nothing to report")
 
 
-def _series(scan: _Scan) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def _thickness_component(params: dict[str, Any] | None) -> tuple[int, float]:
+    """(index, sign) of the arm's thickness direction in the recorded vectors: y in the paper's
+    configuration, ``beam.thickness_axis`` of a three-axis run (the plane the report shows)."""
+    axis = str((params or {}).get("beam.thickness_axis", "+y"))
+    axis = axis if axis[:1] in "+-" else "+" + axis
+    return ("xyz".index(axis[1]) if len(axis) == 2 and axis[1] in "xyz" else 1), (-1.0 if axis[0] == "-" else 1.0)
+
+
+def _series(scan: _Scan, params: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """The sorted union of the high-rate stamps [ns] and the CSV columns on them (NaN where a
-    stream has no sample at a stamp)."""
+    stream has no sample at a stamp): the tip deflection and position along the arm's thickness
+    direction (``_thickness_component``; vector.y and point.y by default)."""
     deflection, position, joints = scan.deflection, scan.position, scan.joints
     stamps = np.array(sorted(set(deflection) | set(position) | set(joints)), dtype=np.int64)
     nan = math.nan
+    index, sign = _thickness_component(params)
+    none = (nan, nan, nan)
     columns = {
-        "tip_deflection_m": np.array([deflection.get(s, nan) for s in stamps]),
-        "tip_position_m": np.array([position.get(s, nan) for s in stamps]),
+        "tip_deflection_m": np.array([sign * deflection.get(s, none)[index] for s in stamps]),
+        "tip_position_m": np.array([position.get(s, none)[index] for s in stamps]),
         "stage_position_m": np.array([joints.get(s, (nan, nan, nan))[0] for s in stamps]),
         "stage_velocity_m_s": np.array([joints.get(s, (nan, nan, nan))[1] for s in stamps]),
         "drive_force_N": np.array([joints.get(s, (nan, nan, nan))[2] for s in stamps]),
@@ -489,10 +503,10 @@ def analyse(path: str | os.PathLike[str], settle_s: float = DEFAULT_SETTLE_S) ->
     scan = _scan(rec)
     if not scan.deflection:
         raise _no_deflection_error(rec)
-    stamps, columns = _series(scan)
-    margins_t, margin_array = _margin_table(scan.margins_t, scan.margins)
     # Parameters: the metadata record, else the first event's new_parameters; then changes.
     params, source = _initial_parameters(rec, scan.param_events)
+    stamps, columns = _series(scan, params)
+    margins_t, margin_array = _margin_table(scan.margins_t, scan.margins)
     final, changes, epsilons = _parameter_history(params, scan.param_events)
     omega, omega_source, diagnostics_omega, initial_omega = _omegas(params, final, scan.diag_omega)
     bag_count = _bag_message_count(rec)
