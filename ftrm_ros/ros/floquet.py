@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import concurrent.futures
 import multiprocessing
+import signal
+import threading
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -29,28 +31,51 @@ def floquet_wanted(config: dict) -> bool:
 
 
 class FloquetMonitor:
-    """Requests and results of the Floquet margins of the engine's configuration."""
+    """Requests and results of the Floquet margins of the engine's configuration.
+
+    ``request`` and ``take`` run on the physics thread, ``_done`` on the pool's; a lock hands the
+    result over. A newer request cancels an older one still waiting for the worker; a worker that
+    died is replaced once per request (its failure is reported in ``error`` and on /diagnostics).
+    """
 
     def __init__(self):
         self._pool: concurrent.futures.Executor | None = None
         self._future = None
+        self._lock = threading.Lock()
         self._asked = 0          # the number of the newest request
         self._pending = None     # (request number, result) ready, not yet taken
         self.result = None       # the newest result taken (list of PlaneFloquet), None while computing
         self.error: str = ""
 
+    def _submit(self, config: dict):
+        if self._pool is None:  # the worker ignores SIGINT: a Ctrl-C to the group stops the node, not it
+            self._pool = concurrent.futures.ProcessPoolExecutor(
+                max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                initializer=signal.signal, initargs=(signal.SIGINT, signal.SIG_IGN))
+        return self._pool.submit(floquet_of_config, config)
+
     def request(self, engine) -> None:
         """Margins for the engine's current configuration: at once when cheap, else in the worker."""
-        self._asked += 1
-        self.result = None
+        with self._lock:
+            self._asked += 1
+            number = self._asked
+            self.result, self.error, self._pending = None, "", None
+        if self._future is not None:
+            self._future.cancel()  # superseded (a no-op once it runs; its answer is dropped)
         if not needs_search(engine.config, engine.geometry):
-            self._pending = (self._asked, engine.floquet())
+            with self._lock:
+                self._pending = (number, engine.floquet())
             return
-        if self._pool is None:
-            self._pool = concurrent.futures.ProcessPoolExecutor(
-                max_workers=1, mp_context=multiprocessing.get_context("spawn"))
-        number = self._asked
-        future = self._pool.submit(floquet_of_config, dict(engine.config))
+        config = dict(engine.config)
+        try:
+            future = self._submit(config)
+        except (concurrent.futures.BrokenExecutor, RuntimeError, OSError):
+            self._pool = None  # the worker died (or could not start): a new one, once
+            try:
+                future = self._submit(config)
+            except (concurrent.futures.BrokenExecutor, RuntimeError, OSError) as err:
+                self.error = f"cannot start the Floquet worker: {type(err).__name__}: {err}"
+                return
         future.add_done_callback(lambda f: self._done(number, f))
         self._future = future
 
@@ -58,22 +83,22 @@ class FloquetMonitor:
         if future.cancelled():
             return
         err = future.exception()
-        if err is not None:
-            self.error = f"{type(err).__name__}: {err}"
-            return
-        self._pending = (number, future.result())
+        with self._lock:
+            if number != self._asked:
+                return
+            if err is not None:
+                self.error = f"{type(err).__name__}: {err}"
+            else:
+                self._pending = (number, future.result())
 
     def take(self):
         """The newest result if one arrived since the last call (else None); older answers are dropped."""
-        pending = self._pending
-        if pending is None:
-            return None
-        self._pending = None
-        number, result = pending
-        if number != self._asked:
-            return None
-        self.result = result
-        return result
+        with self._lock:
+            pending, self._pending = self._pending, None
+            if pending is None or pending[0] != self._asked:
+                return None
+            self.result = pending[1]
+            return self.result
 
     def close(self) -> None:
         if self._pool is not None:

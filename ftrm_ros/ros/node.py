@@ -280,10 +280,11 @@ class SimNode(FrameSinks, Node):
         configuration keeps exactly its outputs."""
         if self.pub_floquet is None:
             t = BY_ROLE["floquet"]
-            self.pub_floquet = self.create_publisher(message_class(t.type), t.name, _QOS[t.qos])
-            self.publishers_by_role["floquet"] = self.pub_floquet
-            if getattr(self, "recorder", None) is not None:
+            pub = self.create_publisher(message_class(t.type), t.name, _QOS[t.qos])
+            if getattr(self, "recorder", None) is not None:  # recordable before the physics thread sees it
                 self.recorder.add_topic(self.topics["floquet"], message_class(t.type), _QOS[t.qos])
+            self.publishers_by_role["floquet"] = pub
+            self.pub_floquet = pub
         return self.pub_floquet
 
     def _default_recorder(self, path: str):
@@ -462,9 +463,10 @@ class SimNode(FrameSinks, Node):
                 if "sim.realtime_factor" in changes or "sim.publish_rate" in changes:
                     self._anchor()
                     moved = True
-                if any(n.startswith(("disturbance.", "stability.", "motion.")) for n in changes):
+                if any(n.startswith(("disturbance.", "stability.")) for n in changes):
                     self._publish_margins()
-                    self._request_floquet()
+                if any(n.startswith(("disturbance.", "stability.", "motion.")) for n in changes):
+                    self._request_floquet()  # a constant acceleration along the arm moves the tongues
 
         if after.reset_error is not None:
             self.get_logger().error(f"reset failed, state kept: {after.reset_error} (the pending value stays "

@@ -76,7 +76,7 @@ class Engine:
         """Geometry and planes for ``config`` (no state is touched); refuses a buckled arm."""
         geo = geometry(config)
         built = [build_plane(config, geo, plane) for plane in geo.planes]
-        check_buckling(built, self._constant_axial(config, geo), *self._axial_culprit(config, geo))
+        check_buckling(built, config, geo.static_axial, self._constant_axial(config, geo))
         return geo, built
 
     @staticmethod
@@ -88,12 +88,6 @@ class Engine:
                 if j == geo.motion_joint:
                     axial -= sign * geo.motion_sign * config["motion.acceleration"]
         return axial
-
-    @staticmethod
-    def _axial_culprit(config: dict[str, Any], geo: Geometry) -> tuple[str, Any]:
-        if geo.static_axial < 0.0:
-            return "beam.axis", config["beam.axis"]
-        return "motion.acceleration", config["motion.acceleration"]
 
     def _rebuild_harmonics(self, config: dict[str, Any]) -> None:
         """A live change of the disturbance: new harmonics and margins per plane, same models."""
@@ -133,12 +127,12 @@ class Engine:
                 raise err from None
             raise ParameterError(err.name, err.value, f"{err.allowed}; the live value applies now, "
                                                       f"sim.dt = {dt!r} only at the next reset") from None
-        if self.geometry.axial_loaded and {"motion.profile", "motion.acceleration", "motion.axis"} & set(live):
-            check_buckling(self.planes, self._constant_axial(now, self.geometry), "motion.acceleration",
-                           now["motion.acceleration"])
+        motion = {"motion.profile", "motion.acceleration", "motion.axis"} & set(live)
+        if self.geometry.axial_loaded and motion:
+            check_buckling(self.planes, now, self.geometry.static_axial, self._constant_axial(now, self.geometry))
         candidate = validate({**self.config, **self._pending_reset, **changes})
-        if build or any(SPEC_BY_NAME[n].applies == "reset" for n in changes):
-            self._build(candidate)
+        if build or any(SPEC_BY_NAME[n].applies == "reset" for n in changes) or (motion and self._pending_reset):
+            self._build(candidate)  # what the next reset builds, pending values included
         return candidate
 
     def apply(self, changes: dict[str, Any]) -> list[str]:

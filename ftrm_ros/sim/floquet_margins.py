@@ -9,9 +9,10 @@ instability tongue at the current amplitude [rad/s] (> 0 outside every tongue, <
   a1 = ±γε² when the disturbance shakes the carriage along the arm, else 0.
 - Without a periodic part there is no tongue: the margin is +inf and μ the static system's
   largest decay rate (0 undamped).
-- Only the modes whose static frequency lies below 2ε can have a tongue of order ≤ 2 near ε
-  ((Ω_m + Ω_n)/k ≈ ε); the Hill system is truncated to them (Rayleigh–Ritz: the lower modes'
-  tongues barely depend on the upper modes) so a margin costs about a second, not minutes.
+- The tongues examined are those of order k ≤ 2 centred at (Ω_m + Ω_n)/k ≤ 2ε (a tongue centred
+  farther lies more than ε away). They involve only the modes with Ω_n ≤ 2kε = 4ε, so the Hill
+  system is truncated to those (Rayleigh–Ritz: the lower modes' tongues barely depend on the
+  upper modes) and a margin costs about a second, not minutes.
 
 Pure numpy/scipy (``ftrm_ros.model.floquet``); the node runs it off its physics thread.
 """
@@ -55,7 +56,7 @@ def plane_floquet(plane: str, system: HillSystem, mean: float, amplitude: float,
     if amplitude == 0.0 or frequency <= 0.0:
         return PlaneFloquet(plane, _static_exponent(system, mean) + 0.0, math.inf, 0)
     static = system.static_frequencies(mean)
-    keep = int(np.count_nonzero(static <= 2.0 * frequency))
+    keep = int(np.count_nonzero(static <= 2.0 * MAX_ORDER * frequency))
     if keep == 0:
         return PlaneFloquet(plane, _static_exponent(system, mean), math.inf, 0)
     sub = HillSystem(system.omega[:keep], system.zeta[:keep], system.geometric[:keep, :keep])

@@ -84,16 +84,24 @@ def build_plane(config: dict[str, Any], geo: Geometry, plane: str, phase_offset:
                       gravity=geo.gravity_along(direction))
 
 
-def check_buckling(planes: list[PlaneModel], constant_axial: float, name: str, value: Any) -> None:
-    """Refuse a constant axial load at or past the buckling load of any plane (names ``name``)."""
+def check_buckling(planes: list[PlaneModel], config: dict[str, Any], static_axial: float,
+                   constant_axial: float) -> None:
+    """Refuse a constant axial load at or past the buckling load of any plane: ``beam.axis`` when
+    gravity alone buckles the standing arm, else ``motion.acceleration`` (a constant acceleration
+    along the arm on top of it)."""
     for plane in planes:
         if plane.axial is None:
             continue
         critical = plane.axial.buckling_acceleration()
+        if static_axial <= -critical:
+            raise ParameterError("beam.axis", config["beam.axis"],
+                                 f"stands the arm up under {-static_axial:.6g} m/s^2 of gravity, at or past its "
+                                 f"self-weight buckling load {critical:.6g} m/s^2 ({plane.name} plane): "
+                                 "hang it, or shorten it")
         if constant_axial <= -critical:
-            raise ParameterError(name, value, f"would load the arm in compression with {-constant_axial:.6g} m/s^2 "
-                                              f"along its axis, at or past its buckling load {critical:.6g} m/s^2 "
-                                              f"({plane.name} plane): turn the arm (beam.axis) or lower the load")
+            raise ParameterError("motion.acceleration", config["motion.acceleration"],
+                                 f"would load the arm in compression with {-constant_axial:.6g} m/s^2 along its axis, "
+                                 f"at or past its buckling load {critical:.6g} m/s^2 ({plane.name} plane)")
 
 
 def initial_state(plane: PlaneModel, config: dict[str, Any], static_axial: float) -> np.ndarray:
@@ -148,5 +156,11 @@ def acceleration_of(plane: PlaneModel, eta: np.ndarray, eta_dot: np.ndarray, u: 
     m = plane.modal
     eta_ddot = -2.0 * m.zeta * m.omega * eta_dot - m.omega**2 * eta - m.tip_participation * u[:, None]
     if plane.axial is not None and axial is not None:
-        eta_ddot = eta_ddot - axial[:, None] * (eta @ plane.axial.geometric_tip.T)
+        # Ĝη term by term in a fixed order (a BLAS product's rounding depends on the number of
+        # rows: the drive force would then depend on how the run was cut into blocks).
+        g_hat = plane.axial.geometric_tip
+        coupling = eta[:, 0:1] * g_hat[:, 0][None, :]
+        for k in range(1, g_hat.shape[1]):
+            coupling = coupling + eta[:, k:k + 1] * g_hat[:, k][None, :]
+        eta_ddot = eta_ddot - axial[:, None] * coupling
     return eta_ddot

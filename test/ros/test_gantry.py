@@ -60,9 +60,12 @@ def test_gantry_streams_every_joint_both_planes_and_latched_floquet(ros):
                  and len(position.messages) > 50 and floquet.messages, TIMEOUT, tip.event, "the gantry's streams")
     j = joints.messages[-1]
     assert list(j.name) == ["x", "y", "z"] and len(j.position) == len(j.velocity) == len(j.effort) == 3
-    # The vertical joint carries the arm's weight (stage.mass + rho*A*L, at rest up to the 1 mm shake).
-    weight = (1.0 + 7850.0 * 0.028 * 0.001 * 0.575) * 9.81
-    assert j.effort[2] == pytest.approx(weight, rel=0.15)
+    # The vertical joint, at rest, carries the arm's weight and shakes it: (m_s + ρAL)(g − γε² sin εt)
+    # (no bending plane along z), at every stamp.
+    mass = 1.0 + 7850.0 * 0.028 * 0.001 * 0.575
+    for m in joints.messages:
+        t = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+        assert m.effort[2] == pytest.approx(mass * (9.81 - 0.001 * 20.0**2 * math.sin(20.0 * t)), rel=1e-9)
     # Thickness along x bends; the width plane (along -y) carries no transverse load: exactly zero.
     assert any(abs(m.vector.x) > 1e-5 for m in tip.messages) and all(m.vector.y == 0.0 and m.vector.z == 0.0
                                                                       for m in tip.messages)
@@ -81,7 +84,7 @@ def test_gantry_streams_every_joint_both_planes_and_latched_floquet(ros):
     assert set_parameter(probe, "disturbance.frequency", eps).successful
     ros.wait_for(lambda: len(floquet.messages) > 1, 60.0, floquet.event, "new Floquet margins")
     mu, margin = floquet.messages[-1].data[:2]
-    # The node's Hill system keeps the modes below 2ε (here mode 1): within 0.1 % of all five.
+    # The node's Hill system keeps the modes below 4ε (here modes 1, 2): within 0.1 % of all five.
     assert mu == pytest.approx(hanging_exponent(0.001, eps), rel=2e-3) and mu > 0.04 and margin < 0
     count = len(diag.messages)
     ros.wait_for(lambda: len(diag.messages) > count + 1, TIMEOUT, diag.event, "diagnostics after the change")

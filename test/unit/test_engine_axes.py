@@ -352,7 +352,8 @@ BLOCK_RUNS = {
 
 @pytest.mark.parametrize("name", sorted(BLOCK_RUNS))
 def test_a_three_axis_axial_run_does_not_depend_on_how_it_is_cut_into_blocks(name):
-    """advance(1000) equals advance(1) + advance(999) and 7 + 500 + 493, field by field, to the bit."""
+    """advance(1000) equals advance(1) + advance(999), 7 + 500 + 493 and a thousand one-step blocks
+    (the node in real time), field by field, to the bit."""
     def cut(blocks):
         engine = Engine(BLOCK_RUNS[name])
         if name == "setpoint":
@@ -362,7 +363,7 @@ def test_a_three_axis_axial_run_does_not_depend_on_how_it_is_cut_into_blocks(nam
 
     whole, = cut([1000])
     assert whole.axial is not None and len(whole.plane_eta) == 2
-    for blocks in ([1, 999], [7, 500, 493]):
+    for blocks in ([1, 999], [7, 500, 493], [1] * 1000):
         parts = cut(blocks)
         for field in dataclasses.fields(whole):
             value = getattr(whole, field.name)
@@ -397,3 +398,19 @@ def test_a_negative_disturbance_axis_moves_the_published_carriage_in_antiphase()
     assert np.abs(frame.joint_position[:, 0] - expected).max() <= 1e-15
     oracle = simulate(StageMotion(Hold(), HarmonicDisturbance(0.002, 20.0, 0.3 + math.pi)), 2.0).drive_force(1.0)[1:]
     assert np.abs(frame.joint_effort[:, 0] - oracle).max() <= 1e-12 * np.abs(oracle).max()
+
+
+def test_a_live_acceleration_that_buckles_the_arm_after_a_pending_reset_is_refused_now():
+    """A standing arm, its constant acceleration along +z; motion.axis −z waits for the reset. A
+    live motion.acceleration fine for the running arm but buckling after that reset is refused
+    when set, naming it, with nothing applied (not only when the reset fails later)."""
+    from ftrm_ros.model.errors import ParameterError
+    engine = Engine({**HANGING, "beam.axis": "+z", "motion.axis": "+z", "motion.acceleration": 10.0})
+    assert engine.apply({"motion.axis": "-z"}) == ["motion.axis"]
+    before, pending = dict(engine.config), engine.pending_reset
+    with pytest.raises(ParameterError) as err:
+        engine.apply({"motion.acceleration": -80.0})  # now: tension 70; after the reset: 89.8 compression
+    assert err.value.name == "motion.acceleration"
+    assert dict(engine.config) == before and engine.pending_reset == pending
+    engine.reset()  # the pending change still builds
+    assert engine.geometry.axial_loaded and engine.config["motion.axis"] == "-z"
