@@ -256,15 +256,21 @@ class AxialStream:
         work = work[:count + 1]
         self._inputs(int(first_step), acc, work[:count, m:])
         work[0, :m] = self._x
-        v, tmp = self._v, self._tmp
-        top, bottom = v[:m], v[m:]
-        dot, multiply, add = np.dot, np.multiply, np.add
-        for row, kappa, nxt in zip(work[:count], kick.tolist(), work[1:, :m]):
-            dot(matrix, row, out=v)
-            multiply(bottom, kappa, out=tmp)
-            add(top, tmp, out=nxt)
+        _recur(matrix, work, kick, self._v, self._tmp)
         self._x[:] = work[count, :m]
         return work[1:, :n].copy(), work[1:, n:m].copy()
+
+
+def _recur(matrix: np.ndarray, work: np.ndarray, kick: np.ndarray, v: np.ndarray, tmp: np.ndarray) -> None:
+    """x_{k+1} = top + κ_k·bottom with (top; bottom) = matrix @ (x_k, w_k): row k of ``work`` holds
+    (x_k, w_k) and gets x_{k+1} in row k + 1 (one fixed-size product a step, whatever the block)."""
+    size = tmp.size
+    top, bottom = v[:size], v[size:]
+    dot, multiply, add = np.dot, np.multiply, np.add
+    for row, kappa, nxt in zip(work[:kick.size], kick.tolist(), work[1:, :size]):
+        dot(matrix, row, out=v)
+        multiply(bottom, kappa, out=tmp)
+        add(top, tmp, out=nxt)
 
 
 class AxialStreams:
@@ -320,13 +326,7 @@ class AxialStreams:
             s._inputs(int(first_step), acc, work[:count, wo:wo + w])
             work[0, xo:xo + m] = s._x
             xo, wo = xo + m, wo + w
-        matrix, v, tmp = self._matrix, self._v, self._tmp
-        top, bottom = v[:xs], v[xs:]
-        dot, multiply, add = np.dot, np.multiply, np.add
-        for row, kappa, nxt in zip(work[:count], kick.tolist(), work[1:, :xs]):
-            dot(matrix, row, out=v)
-            multiply(bottom, kappa, out=tmp)
-            add(top, tmp, out=nxt)
+        _recur(self._matrix, work, kick, self._v, self._tmp)
         out, xo = [], 0
         for s, (m, _) in zip(self.streams, self._sizes):
             n = s.num_modes
