@@ -300,6 +300,12 @@ class Engine:
             # step after step, as running sums (np.cumsum adds in order, so these are the loop's
             # own roundings, whatever the block).
             a = float(self._signed("motion.acceleration")) if moving and profile == "constant_acceleration" else 0.0
+            if steps == 1:  # the running sums below for one step, in Python floats (the same roundings)
+                v0, p0 = self.joint_velocity0[j], self.joint_position0[j]
+                v1, p1 = v0 + a * dt, p0 + (v0 * dt + 0.5 * a * dt * dt)
+                self.joint_position0[j], self.joint_velocity0[j] = p1, v1
+                acc = np.array([a])
+                return acc, np.array([p1]), np.array([v1]), acc
             if a == 0.0 and self.joint_velocity0[j] == 0.0:  # at rest: what the running sums below give
                 p = self.joint_position0[j] + 0.0
                 self.joint_position0[j], self.joint_velocity0[j] = p, 0.0
@@ -398,9 +404,39 @@ class Engine:
             kick = kick + sign * g * eps * (cos[:-1] - cos[1:])
         return kick
 
+    def _paper_frame(self, first: int, modal: list, positions: list, velocities: list, after: list) -> Frame:
+        """``_frame`` of the paper's layout (``Geometry.is_paper``) with the single-plane engine's
+        operations: the same numbers as the general path, in fewer numpy calls (the real-time loop
+        builds one a millisecond)."""
+        (eta, eta_dot), = modal
+        steps = np.arange(first + 1, first + 1 + eta.shape[0], dtype=np.int64)
+        g, eps, phi = self.disturbance_harmonic
+        theta = eps * (steps * self.dt) + phi
+        sin, cos = np.sin(theta), np.cos(theta)
+        acc = after[0] - g * eps * eps * sin
+        m = self.modal
+        eta_ddot = -2.0 * m.zeta * m.omega * eta_dot - m.omega**2 * eta - m.tip_participation * acc[:, None]
+        force = (self.config["stage.mass"] + m.beam.beam_mass + m.beam.tip_mass) * acc
+        for i in range(m.omega.size):
+            force = force + m.mass_participation[i] * eta_ddot[:, i]
+        position, velocity = positions[0] + g * sin, velocities[0] + g * eps * cos
+        tip = eta.sum(axis=1)
+        count = steps.size
+        carriage, deflection, tip_position = np.zeros((count, 3)), np.zeros((count, 3)), np.zeros((count, 3))
+        carriage[:, 1] = position
+        deflection[:, 1] = tip
+        tip_position[:, 0] = m.beam.length
+        tip_position[:, 1] = position + tip
+        return Frame(steps=steps, stage_position=position, stage_velocity=velocity, stage_acceleration=acc,
+                     drive_force=force, eta=eta, eta_dot=eta_dot, tip=tip, joint_position=position[:, None],
+                     joint_velocity=velocity[:, None], joint_effort=force[:, None], carriage=carriage,
+                     deflection=deflection, tip_position=tip_position, plane_eta=(eta,), axial=None)
+
     def _frame(self, first: int, modal: list, positions: list, velocities: list, after: list) -> Frame:
         """Every published quantity after each step of a block (``Frame``), from the joints' commanded
         motion and the planes' modal states; the disturbance is added where it moves the carriage."""
+        if self.geometry.is_paper:
+            return self._paper_frame(first, modal, positions, velocities, after)
         steps = np.arange(first + 1, first + 1 + positions[0].size, dtype=np.int64)
         g, eps, phi = self.disturbance_harmonic
         geo = self.geometry

@@ -24,6 +24,7 @@ multiplication when the sign is + (the default configuration keeps its exact num
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -104,6 +105,14 @@ class Geometry:
     motion_sign: int                # +1, or −1: the constant profiles move it backwards
     planes: tuple[str, ...]         # the bending planes simulated
 
+    @cached_property
+    def is_paper(self) -> bool:
+        """The paper's layout: one joint along y, the arm along +x bending along +y, the
+        disturbance along +y, one plane, no gravity along y or x (the single-plane engine's frame)."""
+        return (self.joint_axis == (1,) and self.axis == Direction(0, 1) and self.thickness == Direction(1, 1)
+                and self.disturbance_axis == 1 and self.disturbance_direction == 1 and self.planes == ("thickness",)
+                and self.gravity[0] == 0.0 and self.gravity[1] == 0.0)
+
     def plane_direction(self, plane: str) -> Direction:
         return self.thickness if plane == "thickness" else self.width
 
@@ -120,17 +129,17 @@ class Geometry:
         """+1 / −1 when the disturbance moves the carriage along ± ``direction``, else 0."""
         return direction.sign * self.disturbance_direction if self.disturbance_axis == direction.index else 0
 
-    @property
+    @cached_property
     def static_axial(self) -> float:
         """The constant part of a_ax: g·e_a [m/s²] (> 0: the arm hangs)."""
         return self.gravity_along(self.axis)
 
-    @property
+    @cached_property
     def axial_varies(self) -> bool:
         """Whether a_ax(t) can change during a run: a joint or the disturbance moves along e_a."""
         return bool(self.joints_along(self.axis)) or self.disturbance_sign(self.axis) != 0
 
-    @property
+    @cached_property
     def axial_loaded(self) -> bool:
         """Whether the arm carries any axial load (then its planes take the axial stepper)."""
         return self.axial_varies or self.static_axial != 0.0

@@ -414,3 +414,33 @@ def test_a_live_acceleration_that_buckles_the_arm_after_a_pending_reset_is_refus
     assert dict(engine.config) == before and engine.pending_reset == pending
     engine.reset()  # the pending change still builds
     assert engine.geometry.axial_loaded and engine.config["motion.axis"] == "-z"
+
+
+@pytest.mark.parametrize("config", [{}, {"motion.profile": "constant_velocity"}, {"beam.damping_ratio": 0.02}])
+def test_the_papers_layout_takes_a_shortcut_with_the_general_paths_bits(config, monkeypatch):
+    """The paper's layout builds its frames with fewer numpy calls (``Engine._paper_frame``) and a
+    one-step block's running sums in Python floats: every field equals the general path's (the
+    shortcut disabled) and a thousand one-step blocks equal one block, to the bit."""
+    def frames(blocks, general=False):
+        engine = Engine(config)
+        if general:
+            monkeypatch.setattr(type(engine.geometry), "is_paper", property(lambda self: False))
+        out = [engine.advance(n) for n in blocks]
+        monkeypatch.undo()
+        return out
+
+    def joined(parts, name):
+        value = getattr(parts[0], name)
+        if isinstance(value, tuple):
+            return [np.concatenate([getattr(p, name)[i] for p in parts]) for i in range(len(value))]
+        return np.concatenate([getattr(p, name) for p in parts]) if value is not None else None
+
+    assert Engine(config).geometry.is_paper
+    whole, = frames([1000])
+    for parts in (frames([1] * 1000), frames([1000], general=True), frames([1] * 1000, general=True)):
+        for field in dataclasses.fields(whole):
+            a, b = joined([whole], field.name), joined(parts, field.name)
+            if isinstance(a, list):
+                assert all(np.array_equal(x, y) for x, y in zip(a, b)), field.name
+            else:
+                assert (a is None and b is None) or np.array_equal(a, b), field.name
