@@ -33,9 +33,12 @@ run: setup
 	$(VENV)/lib/ftrm_ros/sim --ros-args --params-file config/ftrm.yaml \
 	    -p sim.duration:=10.0 -p record.path:=$(RUN_DIR)/
 
+# The suite in two pytest-xdist workers, an idle one taking queued tests from the other
+# (worksteal); the tests with rclpy nodes in the test process run first, alone (test/conftest.py).
+# Two, not -n auto: each worker holds up to 16 of the 101 ROS domain ids (ftrm_ros.testing).
 test: setup
 	$(VENV)/bin/ruff check .
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist worksteal
 
 lint: setup
 	$(VENV)/bin/ruff check .

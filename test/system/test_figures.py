@@ -9,8 +9,6 @@ Independent references used here (never the core's own modal quantities):
 """
 import csv
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -55,14 +53,15 @@ P = {"corrected": P_CORRECTED, "paper": P_PAPER}
 
 
 @pytest.fixture(scope="module")
-def figures_dir(tmp_path_factory):
-    """Run the real `figures` once, in a fresh interpreter, and check it never imported ROS."""
-    out = tmp_path_factory.mktemp("figures")
-    script = ("import sys; from ftrm_ros.paper.figures import main; rc = main(['--out', sys.argv[1], '--quiet']); "
-              "assert 'rclpy' not in sys.modules, 'figures imported rclpy'; sys.exit(rc)")
-    done = subprocess.run([sys.executable, "-c", script, str(out)], capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
-    return out
+def figures_dir(figures_run):
+    """The folder of the real `figures`, run once for the whole test run in a fresh interpreter
+    (conftest.figures_run: the installed executable, defaults, every import logged), and a check
+    that it never imported ROS: no rclpy module in the log of its processes."""
+    assert figures_run.returncode == 0, figures_run.stderr[-5000:]
+    imported = figures_run.imported_modules()
+    assert "ftrm_ros.paper.figures" in imported, "no import log: PYTHONPROFILEIMPORTTIME was not honoured"
+    assert not {m for m in imported if m == "rclpy" or m.startswith("rclpy.")}, "figures imported rclpy"
+    return figures_run.out
 
 
 def read(path: Path) -> list[dict]:
@@ -385,15 +384,15 @@ def test_fig8_transverse_bands_are_the_closed_form_resonance_bands(figures_dir):
     assert checked == 10
 
 
-def test_committed_fig8_csv_regenerates_byte_for_byte(figures_dir, tmp_path):
+@pytest.mark.timeout(240)
+def test_committed_fig8_csv_regenerates_byte_for_byte(figures_dir, figures_serial_run):
     """figures/fig8_ince_strutt.csv equals the fixture's fresh run byte for byte, and
-    parametric.figure8 run again here, in one process (the fixture used worker processes), writes
-    the same CSV and PNG bytes."""
-    from ftrm_ros.paper import parametric
-
+    parametric.figure8 run again in one process (``figures --serial``, conftest.figures_serial_run,
+    also what test_tools_cli.py checks; the fixture used worker processes) writes the same CSV
+    and PNG bytes."""
     name = "fig8_ince_strutt.csv"
     assert (figures_dir / name).read_bytes() == (COMMITTED / name).read_bytes(), \
         "figures/ is stale or not reproducible: run `make figures`"
-    parametric.figure8(tmp_path, workers=1)
+    assert figures_serial_run.returncode == 0, figures_serial_run.stderr
     for produced in (name, "fig8_ince_strutt.png"):
-        assert (tmp_path / produced).read_bytes() == (figures_dir / produced).read_bytes(), produced
+        assert (figures_serial_run.out / produced).read_bytes() == (figures_dir / produced).read_bytes(), produced

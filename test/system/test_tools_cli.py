@@ -279,9 +279,11 @@ FIGURE_FILES = {"fig3_tip_response.png", "fig3_tip_response.csv", "fig3_summary.
 
 
 @pytest.mark.timeout(240)
-def test_figures_executable_writes_the_files_it_says_with_right_numbers(tmp_path):
-    out = tmp_path / "figs"
-    proc = run("figures", "--out", out, "--forcing", "corrected", timeout=200)
+def test_figures_executable_writes_the_files_it_says_with_right_numbers(figures_serial_run):
+    """The installed ``figures --out DIR --forcing corrected --serial`` in a subprocess, run once
+    for the test run by conftest.figures_serial_run (test_figures.py compares its Fig. 8 with
+    the worker processes' run byte for byte)."""
+    proc, out = figures_serial_run, figures_serial_run.out
     assert proc.returncode == 0, proc.stderr
     written = sorted(p.name for p in out.iterdir())
     said = [line for line in proc.stderr.splitlines() if line.startswith("figures: wrote ")]
