@@ -250,18 +250,36 @@ def test_fig5_bands_and_paper_eq30_against_closed_forms(figures_dir):
 COMMITTED = Path(__file__).resolve().parents[2] / "figures"
 
 
-def test_committed_fig5_csv_regenerates_byte_for_byte_and_pngs_carry_no_metadata(figures_dir, tmp_path):
-    """`make figures` regenerates the committed outputs identically: Fig. 5's CSV from the fixture's
-    fresh run equals figures/fig5_sigma_gamma.csv byte for byte (a stale commit, a time stamp or a
-    formatting change fails here), and figure5 run again in this process writes the same CSV and
-    PNG bytes. The PNGs hold no text or time chunk (no date, no version)."""
+def assert_matches_committed(fresh_path: Path) -> None:
+    """A freshly generated CSV has the committed one's columns, rows and text fields exactly and its
+    numbers to 1e-9 relative (1e-12 absolute): a stale commit or a formatting change fails, the
+    last bits of libm and BLAS results, which differ between CPUs, do not (seen: 1.6708978101508694
+    against 1.6708978101508696, and a Floquet exponent 0.004201432350847765 against ...0828217,
+    ln|λ|/T of a multiplier next to 1 after a thousand matrix products)."""
+    fresh, committed = read(fresh_path), read(COMMITTED / fresh_path.name)
+    stale = "figures/ is stale or not reproducible: run `make figures`"
+    assert len(fresh) == len(committed) and fresh[0].keys() == committed[0].keys(), stale
+    for new_row, old_row in zip(fresh, committed, strict=True):
+        for column, value in old_row.items():
+            try:
+                number = float(value)
+            except ValueError:
+                assert new_row[column] == value, (stale, column)
+                continue
+            assert float(new_row[column]) == pytest.approx(number, rel=1e-9, abs=1e-12, nan_ok=True), (stale, column)
+
+
+def test_committed_fig5_csv_regenerates_and_pngs_carry_no_metadata(figures_dir, tmp_path):
+    """`make figures` regenerates the committed outputs: Fig. 5's CSV from the fixture's fresh run
+    matches figures/fig5_sigma_gamma.csv (``assert_matches_committed``: a stale commit, a time stamp
+    or a formatting change fails here), and figure5 run again in this process writes the same CSV and PNG bytes. The PNGs hold no text or
+    time chunk (no date, no version)."""
     from ftrm_ros.model.modes import build_modal_model
     from ftrm_ros.model.params import BeamParams, ModelParams
     from ftrm_ros.paper import figures
 
     name = "fig5_sigma_gamma.csv"
-    assert (figures_dir / name).read_bytes() == (COMMITTED / name).read_bytes(), \
-        "figures/ is stale or not reproducible: run `make figures`"
+    assert_matches_committed(figures_dir / name)
     models = {f: build_modal_model(BeamParams(), ModelParams(forcing=f)) for f in figures.FORCINGS}
 
     class Bar:
@@ -385,14 +403,13 @@ def test_fig8_transverse_bands_are_the_closed_form_resonance_bands(figures_dir):
 
 
 @pytest.mark.timeout(240)
-def test_committed_fig8_csv_regenerates_byte_for_byte(figures_dir, figures_serial_run):
-    """figures/fig8_ince_strutt.csv equals the fixture's fresh run byte for byte, and
+def test_committed_fig8_csv_regenerates(figures_dir, figures_serial_run):
+    """figures/fig8_ince_strutt.csv matches the fixture's fresh run (``assert_matches_committed``), and
     parametric.figure8 run again in one process (``figures --serial``, conftest.figures_serial_run,
     also what test_tools_cli.py checks; the fixture used worker processes) writes the same CSV
     and PNG bytes."""
     name = "fig8_ince_strutt.csv"
-    assert (figures_dir / name).read_bytes() == (COMMITTED / name).read_bytes(), \
-        "figures/ is stale or not reproducible: run `make figures`"
+    assert_matches_committed(figures_dir / name)
     assert figures_serial_run.returncode == 0, figures_serial_run.stderr
     for produced in (name, "fig8_ince_strutt.png"):
         assert (figures_serial_run.out / produced).read_bytes() == (figures_dir / produced).read_bytes(), produced
