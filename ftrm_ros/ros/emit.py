@@ -131,7 +131,10 @@ class FrameSinks:
             self._send(pub, data)
         log_time = max(self.now_ns if at_ns is None else at_ns, 1)
         if self.recorder is not None and record:
-            self.recorder.write(topic, data, log_time)
+            if self._deferred is not None:  # served from a block: recorded with the block's rows
+                self._deferred.append((topic, data, log_time))
+            else:
+                self.recorder.write(topic, data, log_time)
         if self.viz is not None:
             self.viz.write(topic, data, log_time)
 
@@ -252,7 +255,7 @@ class FrameSinks:
         rtf = self.engine.config["sim.realtime_factor"]
         if rtf <= 0 or self.paused:
             return 0.0
-        due = self._anchor_wall + (self.engine.step_index - self._anchor_step) * self.engine.dt / rtf
+        due = self._anchor_wall + (self.step_index - self._anchor_step) * self.engine.dt / rtf
         return max(0.0, time.monotonic() - due)
 
     def _publish_diagnostics(self, now: int, tip: float, send: bool = True, record: bool = True) -> None:

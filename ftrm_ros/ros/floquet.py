@@ -91,6 +91,11 @@ class FloquetMonitor:
             else:
                 self._pending = (number, future.result())
 
+    @property
+    def ready(self) -> bool:
+        """Whether ``take`` may have a result (a cheap check without the lock)."""
+        return self._pending is not None
+
     def take(self):
         """The newest result if one arrived since the last call (else None); older answers are dropped."""
         with self._lock:

@@ -6,10 +6,14 @@ the interface; the physics is all in ``ftrm_ros.model``.
 
 Real-time loop. A dedicated physics thread wakes at the wall time of each publish step (at least
 every 20 ms), works out how many steps of the fixed dt grid are due (simulated time =
-realtime_factor × wall time since the last anchor) and runs them in blocks of one publish period
-(``Engine.advance``), handing each block's frame to the sinks (``ftrm_ros.ros.emit``: DDS
-publishers, the recording, a Foxglove client); so the run is deterministic whatever the wake-up jitter, and a late wake-up catches up
-instead of drifting. One that had to catch up more than one publish period counts as an overrun;
+realtime_factor × wall time since the last anchor) and runs them in blocks of one publish period,
+handing each block's outputs to the sinks (``ftrm_ros.ros.emit``: DDS publishers, the recording,
+a Foxglove client); so the run is deterministic whatever the wake-up jitter, and a late wake-up
+catches up instead of drifting. While no input publisher is matched, a period's rows are served
+from frames computed ``AHEAD_S`` ahead on a copy of the engine (``ftrm_ros.sim.lookahead``; their
+messages built once a block, the next block prepared a piece a tick), and anything queued settles
+the engine at exactly the served step before it applies: the same steps, inputs and bits as one
+``Engine.advance`` a period, for a fraction of its Python overhead (BENCHMARKS.md). One that had to catch up more than one publish period counts as an overrun;
 if the loop ever falls more than 0.25 s behind, the anchor is moved (real time is lost, counted,
 and reported) rather than bursting. With realtime_factor 0 it runs flat out, in blocks of
 ``FAST_BLOCK_S`` of simulated time while no input can arrive. The rclpy executor (main thread)
@@ -44,6 +48,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from ftrm_ros.bag.reader import message_class
 from ftrm_ros.model.errors import ParameterError
 from ftrm_ros.ros import diagnostics, params, realtime
+from ftrm_ros.ros.ahead import AheadSinks
 from ftrm_ros.ros.emit import DIAGNOSTICS_RATE_HZ, RARE_RATES_HZ, FrameSinks
 from ftrm_ros.ros.floquet import FloquetMonitor, floquet_wanted
 from ftrm_ros.ros.floquet import message as floquet_message
@@ -94,7 +99,7 @@ PUBLISH_SHARE = 0.3
 DIVERT_S = 1.0
 
 
-class SimNode(FrameSinks, Node):
+class SimNode(AheadSinks, FrameSinks, Node):
     """The FTRM simulator node. Build, then spin; ``done`` turns true when sim.duration is reached."""
 
     def __init__(self, *, context=None, recorder_factory=None, **kwargs):
@@ -135,6 +140,9 @@ class SimNode(FrameSinks, Node):
         self._rtf_window: list[tuple[float, int]] = []
         self._last_tick: float | None = None
         self._active_wall_s = 0.0
+        self._ahead = None  # real time: a Lookahead while frames are computed ahead (``ftrm_ros.ros.ahead``)
+        self._deferred: list | None = None  # records held for the block being served
+        self._inputs_checked_wall = -math.inf
         self._setup_interfaces()
         self._marker = BeamMarker()
         self._first_step_wall: float | None = None  # monotonic time of the first and last block
@@ -329,14 +337,21 @@ class SimNode(FrameSinks, Node):
         return self._dt_ns
 
     @property
+    def step_index(self) -> int:
+        """Steps run since the last reset: the last step whose outputs went out. The engine
+        lags it by up to a block while frames computed ahead are served (``_serve_ahead``)."""
+        ahead = self._ahead
+        return self.engine.step_index if ahead is None else ahead.served
+
+    @property
     def now_ns(self) -> int:
         """Simulation time of the current step [ns], continuous across resets."""
-        return self._time_offset_ns + self.engine.step_index * self._dt_ns
+        return self._time_offset_ns + self.step_index * self._dt_ns
 
     def _anchor(self) -> None:
         self._dt_ns = int(round(self.engine.dt * 1e9))
         self._anchor_wall = time.monotonic()
-        self._anchor_step = self.engine.step_index
+        self._anchor_step = self.step_index
 
     def _publish_every(self) -> int:
         return max(1, int(round(1.0 / (self.engine.config["sim.publish_rate"] * self.engine.dt))))
@@ -430,8 +445,9 @@ class SimNode(FrameSinks, Node):
         """Everything that takes effect between two steps, in the documented order.
 
         Returns True when the real-time anchor moved (reset, realtime_factor or publish rate
-        changed): the caller must recompute which steps are due.
-        """
+        changed): the caller must recompute which steps are due."""
+        if self._ahead is not None:  # the engine at exactly the served step before anything applies
+            self._settle()
         eng = self.engine
         moved = False
         with self._queue_lock:
@@ -538,11 +554,11 @@ class SimNode(FrameSinks, Node):
         rtf = eng.config["sim.realtime_factor"]
         every = self._publish_every()
         self._choose_publishing()
-        first_step = eng.step_index
+        first_step = self.step_index
         start = time.monotonic()
         if rtf > 0:
             due = self._anchor_step + int(math.floor((start - self._anchor_wall) * rtf / eng.dt + 1e-9))
-            behind = due - eng.step_index
+            behind = due - self.step_index
             if self._publish_direct and behind * eng.dt / rtf > LATE_S and self._publish_share > PUBLISH_SHARE:
                 self._divert_until = start + DIVERT_S  # publishing holds the loop up: hand it over
                 self._publish_direct = False
@@ -550,23 +566,25 @@ class SimNode(FrameSinks, Node):
             if behind * eng.dt / rtf > MAX_CATCH_UP_S:
                 self.lost_real_time_s += behind * eng.dt / rtf - MAX_CATCH_UP_S
                 self.overruns += 1
-                due = eng.step_index + int(MAX_CATCH_UP_S * rtf / eng.dt)
+                due = self.step_index + int(MAX_CATCH_UP_S * rtf / eng.dt)
                 self._anchor_wall = start - (due - self._anchor_step) * eng.dt / rtf
             elif behind > every and (behind - every) * eng.dt / rtf > OVERRUN_S:
                 self.overruns += 1  # woke more than a publish period and OVERRUN_S late
             # Bounded by wall time too: a realtime_factor the machine cannot reach shows up as lost
             # real time at the next tick, instead of one tick computing for minutes.
-            while eng.step_index < due and not self.done and not self._stop.is_set() \
+            while self.step_index < due and not self.done and not self._stop.is_set() \
                     and time.monotonic() - start < FAST_BUDGET_S:
-                if not self._run_block(due - eng.step_index, every, one_period=True):
+                if not self._run_block(due - self.step_index, every, one_period=True):
                     break
         else:
             while time.monotonic() - start < FAST_BUDGET_S and not self.done and not self._stop.is_set():
                 if not self._run_block(self._fast_block_steps(), every, one_period=False):
                     break
         if rtf > 0:  # the share of this tick's real time spent publishing directly
-            span = (eng.step_index - first_step) * eng.dt / rtf
+            span = (self.step_index - first_step) * eng.dt / rtf
             self._publish_share = self._tick_publish_s / span if span > 0 else 0.0
+            if self._ahead is not None and not self.done:
+                self._prepare_ahead(every)  # one piece of the next block, after this tick's sends
         if self.outbox.pending:
             self.outbox.kick()
         self._rtf_window.append((time.monotonic(), self.now_ns))
@@ -575,7 +593,7 @@ class SimNode(FrameSinks, Node):
         if rtf <= 0:
             return 0.0
         # Wake at the wall time of the next publish step (or every 20 ms at low rates).
-        next_step = (eng.step_index // every + 1) * every
+        next_step = (self.step_index // every + 1) * every
         wake = self._anchor_wall + (next_step - self._anchor_step) * eng.dt / rtf
         return min(max(wake - time.monotonic(), 0.0), 0.02)
 
@@ -603,24 +621,38 @@ class SimNode(FrameSinks, Node):
     def _run_block(self, limit: int, every: int, one_period: bool) -> int:
         """Apply what is due at this boundary, then advance one block of at most ``limit`` steps
         (ending at the next publish step when ``one_period``, and at ``sim.duration``) and emit
-        its outputs; returns the steps run (0, and no step, if re-anchored)."""
-        eng = self.engine
-        if self._apply_boundary():
+        its outputs; returns the steps run (0, and no step, if re-anchored).
+
+        In real time with no input publisher matched the block's rows come from frames computed
+        ahead (``_serve_ahead``); the boundary is the same: anything queued settles the engine
+        at the served step first (``_apply_boundary``)."""
+        if self._boundary_pending() and self._apply_boundary():
             return 0
+        eng = self.engine
         steps = max(1, limit)
         if one_period:
-            steps = min(steps, every - eng.step_index % every)
+            steps = min(steps, every - self.step_index % every)
         duration_ns = int(round(eng.config["sim.duration"] * 1e9))
         if duration_ns > 0:
             steps = max(1, min(steps, -(-(duration_ns - self.now_ns) // self._dt_ns)))
         if self._first_step_wall is None:
             self._first_step_wall = time.monotonic()
-        frame = eng.advance(steps)
-        self._emit(frame, every)
+        if one_period and self._ahead_wanted():
+            self._serve_ahead(steps, every, duration_ns)
+        else:
+            if self._ahead is not None:
+                self._settle()
+            self._emit(self.engine.advance(steps), every)
         self._last_step_wall = time.monotonic()
         if duration_ns > 0 and self.now_ns >= duration_ns:
             self.done = True
         return steps
+
+    def _boundary_pending(self) -> bool:
+        """Whether ``_apply_boundary`` has anything to do (a cheap look at the queues without
+        the lock: what a callback queues just after it is taken at the next boundary)."""
+        return bool(self._queued_params or self._queued_reset or self._queued_references
+                    or self._queued_pause is not None or self.floquet.ready)
 
     def run_realtime_factor(self) -> float:
         """Simulated time over the wall time spent running (pauses excluded), since start-up."""
@@ -645,6 +677,8 @@ class SimNode(FrameSinks, Node):
             self.viz.close()
         if getattr(self, "floquet", None) is not None:
             self.floquet.close()
+        if getattr(self, "_ahead", None) is not None and not self._loop.is_alive():
+            self._settle()  # what was served is recorded, and the engine is at the last step sent
         if self.recorder is not None:
             start = time.monotonic()
             self.recorder.close()

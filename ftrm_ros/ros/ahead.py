@@ -1,0 +1,171 @@
+"""Real-time blocks from frames computed ahead: the half of the node's loop that serves a publish
+period's rows from a :class:`ftrm_ros.sim.lookahead.Lookahead` instead of one ``Engine.advance``.
+
+In real time a block is one publish period, and one step of ``Engine.advance`` plus four one-row
+encoders cost ~0.5 ms of Python a millisecond on this project's machine, most of it overhead. While
+no input publisher is matched, the loop serves the rows of a block of ``AHEAD_S`` computed ahead on
+a copy of the engine (its messages built once, by the same numpy encoders as a fast-mode block),
+prepares the next block a piece a tick after its sends (copy, advance, build), records the served
+rows every ``RECORD_AHEAD_S`` as one batch, and settles the engine at exactly the served step before
+anything queued applies (``SimNode._apply_boundary``). Steps, inputs and bits are the same as one
+``Engine.advance`` a period (``test/unit/test_lookahead.py``); BENCHMARKS.md has the A/B.
+
+A mixin of :class:`ftrm_ros.ros.node.SimNode` (it uses the node's engine, queues, publishers and
+recorder, and ``FrameSinks``' encoders and rare messages), in its own file as ``emit.py`` is.
+"""
+from __future__ import annotations
+
+import bisect
+import time
+
+import numpy as np
+
+from ftrm_ros.sim.lookahead import Block, Lookahead
+
+#: Simulated time of a block computed ahead in real time (``ftrm_ros.sim.lookahead``).
+AHEAD_S = 0.1
+#: ... whose served rows go to the recording at least this often [s of simulated time] (this adds
+#: to what a SIGKILL can lose, beside the recorder's ``record.flush_period``).
+RECORD_AHEAD_S = 0.02
+#: Wall time between two checks for a matched input publisher while blocks are not computed ahead.
+INPUT_CHECK_S = 0.1
+
+
+class AheadSinks:
+    """Serving real-time periods from frames computed ahead (mixin of ``SimNode``; see the module docstring)."""
+
+    def _block_payload(self, block: Block, every: int) -> None:
+        """Build a block's messages once: its stamps, the high-rate topics' CDR rows (the same
+        numpy encoders as a fast-mode block), and per row what goes out at its step."""
+        frame = block.frame
+        now = self._time_offset_ns + frame.steps * self._dt_ns
+        streams = [(pub, topic, idx.tolist(), idx, data) for pub, topic, idx, data in self._stream_rows(frame, now, every)]
+        sends = [[] for _ in range(len(frame))]  # row -> (publisher, rows, index), in table order
+        for pub, _, idx_list, _, data in streams:
+            for i, j in enumerate(idx_list):
+                sends[j].append((pub, data, i))
+        rare = [[] for _ in range(len(frame))]
+        for j, kind in self._rare_steps(now):
+            rare[j].append(kind)
+        block.payload = (now, streams, sends, rare)
+
+    def _serve_rows(self, block: Block, lo: int, hi: int) -> None:
+        """Hand rows ``lo:hi`` of a block to the DDS publishers and a Foxglove client watching a
+        topic, in the order of ``_emit`` (at each step the streams in table order, then
+        Foxglove's, then the rare messages); the recording takes them with ``_record_block`` (the
+        rare messages' records wait in ``block.deferred`` until then)."""
+        now, streams, sends, rare = block.payload
+        viz = self.viz
+        watched = [] if viz is None else [(topic, idx_list, data) for _, topic, idx_list, _, data in streams
+                                          if viz.has_subscribers(topic)]
+        self._deferred = block.deferred
+        try:
+            for j in range(lo, hi):
+                for pub, data, i in sends[j]:
+                    self._send(pub, data[i].tobytes())
+                for topic, idx_list, data in watched:
+                    i = bisect.bisect_left(idx_list, j)
+                    if i < len(idx_list) and idx_list[i] == j:
+                        viz.write(topic, data[i].tobytes(), max(int(now[j]), 1))
+                for kind in rare[j]:
+                    self._publish_rare(kind, block.frame, j, int(now[j]))
+        finally:
+            self._deferred = None
+
+    def _record_block(self, block: Block, hi: int) -> None:
+        """Record rows ``block.recorded:hi`` of a served block and the rare messages held for it,
+        as one batch (the recorder writes a batch in log-time order)."""
+        rec = self.recorder
+        lo = block.recorded
+        block.recorded = max(lo, hi)
+        if rec is None or block.payload is None or (hi <= lo and not block.deferred):
+            return
+        now, streams = block.payload[:2]
+        with rec.batch():
+            for _, topic, idx_list, idx, data in streams:
+                a, b = bisect.bisect_left(idx_list, lo), bisect.bisect_left(idx_list, hi)
+                if b > a:
+                    rec.write_rows(topic, data[a:b], np.maximum(now[idx[a:b]], 1))
+            for topic, data, log_time in block.deferred:
+                rec.write(topic, data, log_time)
+        block.deferred.clear()
+
+    def _ahead_wanted(self) -> bool:
+        """Real-time blocks from frames computed ahead while no input can arrive: no publisher
+        matched on the input topics (looked up at most every ``INPUT_CHECK_S`` of wall time while
+        not ahead; once ahead, an input that arrives settles the engine and ends it)."""
+        if self._ahead is not None:
+            return True
+        now = time.monotonic()
+        if now - self._inputs_checked_wall < INPUT_CHECK_S:
+            return False
+        self._inputs_checked_wall = now
+        return not self._inputs_matched()
+
+    def _inputs_matched(self) -> bool:
+        return bool(self.count_publishers(self.topic_setpoint) or self.count_publishers(self.topic_trajectory))
+
+    def _ahead_steps(self, first: int, duration_ns: int) -> int:
+        """Steps of a block computed ahead from step ``first``: ``AHEAD_S``, not past sim.duration."""
+        steps = max(1, int(round(AHEAD_S / self.engine.dt)))
+        if duration_ns > 0:
+            left = -(-(duration_ns - self._time_offset_ns - first * self._dt_ns) // self._dt_ns)
+            steps = max(1, min(steps, left))
+        return steps
+
+    def _serve_ahead(self, steps: int, every: int, duration_ns: int) -> None:
+        """Send the next ``steps`` rows (at most to the end of the current block) from frames
+        computed ahead, computing a block now if none is ready (at the start, after a boundary
+        that applied something, or when the pieces of ``_prepare_ahead`` fell behind)."""
+        ahead = self._ahead
+        if ahead is None:
+            ahead = self._ahead = Lookahead(self.engine)
+        self._finish_block()
+        block = ahead.current
+        if block is None:
+            if ahead.prepare_advance(self._ahead_steps(ahead.served, duration_ns)) is None:
+                ahead.start(self._ahead_steps(ahead.served, duration_ns))
+            block = ahead.current
+        if block.payload is None:
+            self._block_payload(block, every)
+        block, lo, hi = ahead.serve(steps)
+        self._serve_rows(block, lo, hi)
+        if (hi - block.recorded) * self.engine.dt >= RECORD_AHEAD_S:
+            self._record_block(block, hi)
+        self._finish_block()
+
+    def _finish_block(self) -> None:
+        """A fully served block: record it and make its engine the node's."""
+        ahead = self._ahead
+        block = ahead.finish()
+        if block is None:
+            return
+        self._record_block(block, len(block.frame))
+        with self._queue_lock:  # callbacks check values against the engine under this lock
+            self.engine = ahead.engine
+
+    def _prepare_ahead(self, every: int) -> None:
+        """One piece of the next block (copy the engine, advance it, build its messages), so
+        that no single tick does all of it."""
+        ahead = self._ahead
+        if not ahead.blocks:
+            return
+        last = ahead.blocks[-1]
+        duration_ns = int(round(self.engine.config["sim.duration"] * 1e9))
+        if last.payload is None:
+            self._block_payload(last, every)
+        elif len(ahead.blocks) == 1 and not (0 < duration_ns <= self._time_offset_ns + last.end * self._dt_ns):
+            if not ahead.prepare_copy():
+                ahead.prepare_advance(self._ahead_steps(last.end, duration_ns))
+
+    def _settle(self) -> None:
+        """Leave the frames computed ahead: record what was served, bring the engine to exactly
+        the served step (``Lookahead.settle``) and drop the rest."""
+        ahead = self._ahead
+        for block in ahead.blocks:
+            if block.first < ahead.served:
+                self._record_block(block, min(ahead.served, block.end) - block.first)
+        engine = ahead.settle()
+        with self._queue_lock:
+            self.engine = engine
+            self._ahead = None

@@ -1,0 +1,128 @@
+"""Frames computed ahead of real time, served a step at a time (the real-time loop's blocks).
+
+In real time the node's block is one publish period, and one step of ``Engine.advance`` with the
+messages built from it costs far more in Python overhead than in arithmetic (a 1-row frame, four
+1-row encoders). ``Lookahead`` runs the engine's batch path ahead instead: a *copy* of the engine
+(``copy.deepcopy``, the whole state) advances ``steps`` steps in one call, and the loop serves
+that frame's rows as their wall-clock times come. Nothing about when inputs take effect changes:
+before anything is applied at a step boundary the loop calls :meth:`Lookahead.settle`, which
+advances the node's own engine to exactly the served step and drops what was computed beyond it;
+``Engine.advance`` does not depend on how a run is cut into blocks (to the bit), so the rows
+served from a block are the rows the settled engine would have produced, and re-simulation stays
+bit-exact. A fully served block's copy *becomes* the engine (it holds exactly the state after the
+block), so a block costs one copy and one batch advance.
+
+The work of preparing the next block is split into pieces (copy, advance; the node adds its own,
+building the messages) so that the loop can do one a tick after its sends, and no tick takes much
+longer than the others.
+
+ROS-free; the node (``ftrm_ros.ros.node``) decides when blocks are used (real time, no input
+publisher matched) and what a block's payload is.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from typing import Any
+
+from ftrm_ros.sim.engine import Engine
+from ftrm_ros.sim.frames import Frame
+
+
+@dataclass
+class Block:
+    """Rows ``first + 1 … first + len(frame)`` (engine step indices after each step) computed
+    ahead on ``engine``, a copy that ends the block past its last step."""
+
+    first: int
+    frame: Frame
+    engine: Engine
+    payload: Any = None  # built once by the consumer (the node: the block's CDR rows)
+    recorded: int = 0    # rows the consumer has recorded (the node records a block once served)
+    deferred: list = field(default_factory=list)  # the consumer's records held until then
+
+    @property
+    def end(self) -> int:
+        return self.first + len(self.frame)
+
+
+class Lookahead:
+    """Blocks of frames ahead of ``engine`` and the step served so far (see the module docstring).
+
+    ``engine`` is the authoritative engine: it never runs past the served step; it lags it by up
+    to one block until the block is fully served (then it is replaced by the block's copy) or
+    :meth:`settle` is called."""
+
+    def __init__(self, engine: Engine):
+        self.engine = engine
+        self.served = engine.step_index  # rows up to this step index have been served
+        self.blocks: list[Block] = []    # the current block first, then at most one prepared one
+        self._copy: Engine | None = None  # the next block's engine, copied but not advanced yet
+
+    @property
+    def current(self) -> Block | None:
+        """The block that holds the next row to serve, if any."""
+        return self.blocks[0] if self.blocks and self.blocks[0].end > self.served else None
+
+    def ahead_steps(self) -> int:
+        """Steps computed beyond the served one."""
+        return (self.blocks[-1].end - self.served) if self.blocks else 0
+
+    def start(self, steps: int) -> Block:
+        """Compute a first block of ``steps`` steps from the engine now (the engine is at the
+        served step: nothing is ahead)."""
+        if self.blocks or self._copy is not None or self.engine.step_index != self.served:
+            raise RuntimeError("start() with blocks ahead: settle() first")
+        return self._append(copy.deepcopy(self.engine), steps)
+
+    def prepare_copy(self) -> bool:
+        """First piece of the next block: copy the last block's engine. False if there is nothing
+        to copy or a copy waits already."""
+        if not self.blocks or self._copy is not None or len(self.blocks) > 1:
+            return False
+        self._copy = copy.deepcopy(self.blocks[-1].engine)
+        return True
+
+    def prepare_advance(self, steps: int) -> Block | None:
+        """Second piece: advance the waiting copy ``steps`` steps into the next block."""
+        if self._copy is None:
+            return None
+        engine, self._copy = self._copy, None
+        return self._append(engine, steps)
+
+    def _append(self, engine: Engine, steps: int) -> Block:
+        first = engine.step_index
+        block = Block(first=first, frame=engine.advance(steps), engine=engine)
+        self.blocks.append(block)
+        return block
+
+    def serve(self, steps: int) -> tuple[Block, int, int]:
+        """Serve up to ``steps`` rows of the current block: (block, lo, hi), its rows lo:hi. Raises
+        when no block holds the next row (the caller prepares one first)."""
+        block = self.current
+        if block is None:
+            raise RuntimeError("no block ahead to serve from")
+        lo = self.served - block.first
+        hi = min(len(block.frame), lo + steps)
+        self.served = block.first + hi
+        return block, lo, hi
+
+    def finish(self) -> Block | None:
+        """If the first block is fully served, drop it and adopt its engine (the state after its
+        last step) as the authoritative one; returns the finished block."""
+        if not self.blocks or self.blocks[0].end > self.served:
+            return None
+        block = self.blocks.pop(0)
+        self.engine = block.engine
+        return block
+
+    def settle(self) -> Engine:
+        """Bring the engine to exactly the served step and drop everything computed beyond it;
+        returns the engine (which may be a different object than before: a finished block's copy)."""
+        self.finish()
+        self.blocks.clear()
+        self._copy = None
+        behind = self.served - self.engine.step_index
+        if behind > 0:
+            self.engine.advance(behind)  # the same rows as served, by block independence
+        return self.engine
