@@ -522,6 +522,7 @@ class SimNode(AheadSinks, FrameSinks, Node):
         is logged, and ends the node (``done``) rather than leaving it running half-dead.
         """
         try:
+            realtime.set_timer_slack(1)  # sleeps end when asked, not up to 50 µs later (measured: BENCHMARKS.md)
             refused = realtime.set_fifo_priority(self._priority)
             if refused:
                 self.get_logger().warning(f"sim.realtime_priority: {refused}; running with normal scheduling")

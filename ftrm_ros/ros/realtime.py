@@ -14,6 +14,20 @@ import threading
 import time
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
+PR_SET_TIMERSLACK = 29  # <linux/prctl.h>
+
+
+def set_timer_slack(nanoseconds: int = 1) -> str | None:
+    """Set the calling thread's timer slack (Linux ``prctl(PR_SET_TIMERSLACK)``): how much later
+    than asked the kernel may end its sleeps, to batch wake-ups (50 µs by default; SCHED_FIFO
+    threads have none). Needs no privilege. None on success, else why not."""
+    libc_name = ctypes.util.find_library("c")
+    if libc_name is None or not os.path.exists("/proc/self/timerslack_ns"):
+        return "timer slack is a Linux setting"
+    libc = ctypes.CDLL(libc_name, use_errno=True)
+    if libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(max(1, int(nanoseconds))), 0, 0, 0) != 0:
+        return f"prctl(PR_SET_TIMERSLACK) refused ({os.strerror(ctypes.get_errno())})"
+    return None
 
 
 def set_fifo_priority(priority: int) -> str | None:
