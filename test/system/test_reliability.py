@@ -668,6 +668,20 @@ def _dropped_publications(probe: testing.Probe) -> int:
     return int(probe.last_diagnostic("dropped_publications"))
 
 
+#: A participant that announces a 5 s lease (Fast DDS's default: 20 s): a SIGKILLed one leaves
+#: the graph after ~5 s (measured here: 3.0 s with a 3 s lease).
+SHORT_LEASE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="short_lease" is_default_profile="true">
+    <rtps><builtin><discovery_config>
+      <leaseDuration><sec>5</sec></leaseDuration>
+      <leaseAnnouncement><sec>1</sec></leaseAnnouncement>
+    </discovery_config></builtin></rtps>
+  </participant>
+</profiles>
+"""
+
+
 def test_vanishing_subscriber_is_counted_and_recovered_from(tmp_path, procs):
     """A SIGKILLed subscriber stays matched until its lease expires (20 s); meanwhile Fast DDS
     rebuilds its dead shared-memory port on every send and a publish takes ~6× longer
@@ -675,15 +689,21 @@ def test_vanishing_subscriber_is_counted_and_recovered_from(tmp_path, procs):
     whose live streams shed their oldest messages. Here, for function: the node keeps running and
     publishing, every tip deflection the probe missed was counted as shed, the shedding is
     reported in diagnostics, and once the dead subscriber has left the graph (its lease, waited
-    for) the streams recover (two diagnostics with nothing shed, waited for). The loop's real-time factor, the stream's rate and lateness and
-    the CPU after recovery: ``bench/bench_faults.py vanishing_subscriber --check``."""
+    for) the streams recover (two diagnostics with nothing shed, waited for). The subscriber
+    announces a 5 s lease (a Fast DDS XML profile for that child only: ``SHORT_LEASE_XML``), so
+    the stall lasts 5 s instead of 20; the node runs with the defaults. The loop's real-time
+    factor, the stream's rate and lateness and the CPU after recovery, with the 20 s default:
+    ``bench/bench_faults.py vanishing_subscriber --check``."""
     domain = next_domain_id()
     env = testing.child_env(domain)
     sim = procs.spawn(sim_cmd(), env, "sim")
     probe = testing.Probe(domain)
+    profile = tmp_path / "short_lease.xml"
+    profile.write_text(SHORT_LEASE_XML)
+    sub_env = {**env, "FASTRTPS_DEFAULT_PROFILES_FILE": str(profile), "FASTDDS_DEFAULT_PROFILES_FILE": str(profile)}
     try:
         alive = lambda: sim.poll() is None  # noqa: E731
-        sub = procs.spawn([sys.executable, "-m", "ftrm_ros.testing", "subscriber", str(domain)], env, "sub",
+        sub = procs.spawn([sys.executable, "-m", "ftrm_ros.testing", "subscriber", str(domain)], sub_env, "sub",
                           stdout=subprocess.PIPE, text=True)
         testing.LineReader(sub.stdout).wait_for(lambda line: line == "ready", 2 * WAIT_S,
                                                 "the subscriber's 'ready' (its 100th message)")

@@ -1,0 +1,127 @@
+"""Where a real-time tick of the `sim` node goes: the node in this process, its methods wrapped with
+``time.perf_counter`` accumulators, and (``--sleep-loop``) what a bare 1 kHz sleep loop costs and
+how late it wakes on this machine, with and without the timer slack the physics thread sets.
+
+    AMENT_PREFIX_PATH=.venv .venv/bin/python bench/bench_tick.py [--seconds 8] [-p name:=value ...]
+    .venv/bin/python bench/bench_tick.py --sleep-loop
+
+The wrappers add ~1 µs a call, so the per-call figures are upper bounds; the table is sorted by
+share of wall time. ``process CPU`` is this process's (node, executor, DDS threads) over the window.
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import ctypes
+import ctypes.util
+import os
+import sys
+import threading
+import time
+
+PR_SET_TIMERSLACK = 29
+
+
+def sleep_loop(seconds: float, slack_ns: int | None) -> str:
+    """A 1 kHz loop of ``Event.wait`` to absolute deadlines (as ``realtime.wait_until``) in a new
+    thread; its CPU share and how late it woke (p50, p99)."""
+    out = {}
+
+    def run():
+        if slack_ns is not None:
+            libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+            libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(slack_ns), 0, 0, 0)
+        stop, late = threading.Event(), []
+        t0, c0 = time.monotonic(), time.thread_time()
+        deadline = t0
+        while deadline - t0 < seconds:
+            deadline += 0.001
+            rest = deadline - time.monotonic()
+            if rest > 0:
+                stop.wait(rest)
+            late.append(time.monotonic() - deadline)
+        late.sort()
+        out.update(cpu=(time.thread_time() - c0) / (time.monotonic() - t0), p50=late[len(late) // 2],
+                   p99=late[int(len(late) * 0.99)])
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    thread.join()
+    label = "default slack (50 us)" if slack_ns is None else f"slack {slack_ns} ns"
+    return (f"{label:22s} CPU {out['cpu'] * 100:5.1f} %  late p50 {out['p50'] * 1e6:5.0f} us  "
+            f"p99 {out['p99'] * 1e6:5.0f} us")
+
+
+def wrap(acc, cnt, cls, name) -> None:
+    function = getattr(cls, name)
+    key = f"{cls.__name__}.{name}"
+
+    def timed(*args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return function(*args, **kwargs)
+        finally:
+            acc[key] += time.perf_counter() - start
+            cnt[key] += 1
+    setattr(cls, name, timed)
+
+
+def node_ticks(seconds: float, params: list[str]) -> None:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from ftrm_ros.ros import ahead, emit
+    from ftrm_ros.ros import node as node_module
+    from ftrm_ros.sim import engine, lookahead
+    sys.setswitchinterval(2e-4)  # as ftrm_ros.tools.sim
+    acc, cnt = collections.defaultdict(float), collections.Counter()
+    for cls, names in ((node_module.SimNode, ["_tick", "_run_block", "_apply_boundary", "_choose_publishing"]),
+                       (ahead.AheadSinks, ["_serve_ahead", "_prepare_ahead", "_serve_rows", "_block_payload",
+                                           "_record_block", "_settle"]),
+                       (emit.FrameSinks, ["_emit", "_stream_rows", "_send", "_publish_rare"]),
+                       (engine.Engine, ["advance"]),
+                       (lookahead.Lookahead, ["prepare_copy", "prepare_advance", "start"])):
+        for name in names:
+            wrap(acc, cnt, cls, name)
+    args = ["sim", "--ros-args", "-p", "sim.duration:=0.0"] + [x for p in params for x in ("-p", p)]
+    rclpy.init(args=args)
+    node = node_module.SimNode()
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        start = time.monotonic()
+        while time.monotonic() - start < 2.0:  # warm-up
+            executor.spin_once(timeout_sec=0.1)
+        acc.clear()
+        cnt.clear()
+        cpu0, start = time.process_time(), time.monotonic()
+        while time.monotonic() - start < seconds:
+            executor.spin_once(timeout_sec=0.1)
+        wall, cpu = time.monotonic() - start, time.process_time() - cpu0
+    finally:
+        node.close()
+        node.destroy_node()
+        rclpy.shutdown()
+    print(f"wall {wall:.1f} s, process CPU {cpu / wall * 100:.1f} %, {cnt['SimNode._tick'] / wall:.0f} ticks/s, "
+          f"load average {os.getloadavg()[0]:.2f}")
+    for key, total in sorted(acc.items(), key=lambda kv: -kv[1]):
+        print(f"{key:32s} {total / wall * 100:6.2f} % of wall  {total / max(cnt[key], 1) * 1e6:8.1f} us/call  "
+              f"{cnt[key] / wall:7.0f} calls/s")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seconds", type=float, default=8.0)
+    parser.add_argument("-p", dest="params", action="append", default=[], help="name:=value for the node")
+    parser.add_argument("--sleep-loop", action="store_true", help="measure a bare 1 kHz sleep loop instead")
+    args = parser.parse_args(argv)
+    if args.sleep_loop:
+        for slack in (None, 1, None, 1):
+            print(sleep_loop(min(args.seconds, 5.0), slack))
+        return 0
+    node_ticks(args.seconds, args.params)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
