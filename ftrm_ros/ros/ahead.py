@@ -10,6 +10,13 @@ rows every ``RECORD_AHEAD_S`` as one batch, and settles the engine at exactly th
 anything queued applies (``SimNode._apply_boundary``). Steps, inputs and bits are the same as one
 ``Engine.advance`` a period (``test/unit/test_lookahead.py``); BENCHMARKS.md has the A/B.
 
+What it changes, measured or by construction: a boundary that applied something starts the next
+block inside the tick that follows it (one copy and one advance, ~1–2 ms here), so that tick's
+sends are late; recorded ``publish_time`` is the time a 20 ms batch was handed over (up to 20 ms
+after the send), and ``recorded_messages`` in ``/diagnostics`` lags by that batch; if the physics
+thread does not stop within ``close()``'s 5 s join (a publish stuck in the middleware), the up to
+20 ms of rows sent but not yet handed to the recorder are not recorded.
+
 A mixin of :class:`ftrm_ros.ros.node.SimNode` (it uses the node's engine, queues, publishers and
 recorder, and ``FrameSinks``' encoders and rare messages), in its own file as ``emit.py`` is.
 """
@@ -22,8 +29,11 @@ import numpy as np
 
 from ftrm_ros.sim.lookahead import Block, Lookahead
 
-#: Simulated time of a block computed ahead in real time (``ftrm_ros.sim.lookahead``).
+#: Simulated time of a block computed ahead in real time (``ftrm_ros.sim.lookahead``) ...
 AHEAD_S = 0.1
+#: ... and at most this many steps (a block's advance is one piece of a tick's work: 500 steps of
+#: the gantry's two planes cost ~2 ms here; at dt = 1e-5 s 0.1 s would be 10 000 steps).
+AHEAD_MAX_STEPS = 500
 #: ... whose served rows go to the recording at least this often [s of simulated time] (this adds
 #: to what a SIGKILL can lose, beside the recorder's ``record.flush_period``).
 RECORD_AHEAD_S = 0.02
@@ -107,7 +117,7 @@ class AheadSinks:
 
     def _ahead_steps(self, first: int, duration_ns: int) -> int:
         """Steps of a block computed ahead from step ``first``: ``AHEAD_S``, not past sim.duration."""
-        steps = max(1, int(round(AHEAD_S / self.engine.dt)))
+        steps = max(1, min(int(round(AHEAD_S / self.engine.dt)), AHEAD_MAX_STEPS))
         if duration_ns > 0:
             left = -(-(duration_ns - self._time_offset_ns - first * self._dt_ns) // self._dt_ns)
             steps = max(1, min(steps, left))

@@ -367,6 +367,10 @@ class SimNode(AheadSinks, FrameSinks, Node):
                     raise params.unknown(name, changes[name])
                 if SPEC_BY_NAME[name].applies == "start":
                     raise ParameterError(name, changes[name], "is read only once at start-up")
+            if changes.get("sim.publish_clock") is True:
+                # Here, on the executor's thread, before the change can apply: a block built
+                # before the publisher existed would go out (and be recorded) without /clock.
+                self._clock_publisher()
             if changes:
                 with self._queue_lock:
                     try:
@@ -376,8 +380,6 @@ class SimNode(AheadSinks, FrameSinks, Node):
                     self._queued_params.update(changes)
                 if floquet_wanted(candidate):
                     self._floquet_publisher()  # before a reset makes the arm carry an axial load
-            if changes.get("sim.publish_clock"):
-                self._clock_publisher()  # here, on the executor's thread, before the change applies
         except ParameterError as err:
             self.get_logger().warning(f"rejected parameters: {err}", throttle_duration_sec=1.0)
             return SetParametersResult(successful=False, reason=str(err))
@@ -679,7 +681,10 @@ class SimNode(AheadSinks, FrameSinks, Node):
         if getattr(self, "floquet", None) is not None:
             self.floquet.close()
         if getattr(self, "_ahead", None) is not None and not self._loop.is_alive():
-            self._settle()  # what was served is recorded, and the engine is at the last step sent
+            try:  # what was served is recorded, and the engine is at the last step sent
+                self._settle()
+            except Exception as exc:  # noqa: BLE001 - the recording must still be closed
+                self.get_logger().error(f"could not record the last served rows: {exc!r}")
         if self.recorder is not None:
             start = time.monotonic()
             self.recorder.close()

@@ -20,12 +20,15 @@ PR_SET_TIMERSLACK = 29  # <linux/prctl.h>
 def set_timer_slack(nanoseconds: int = 1) -> str | None:
     """Set the calling thread's timer slack (Linux ``prctl(PR_SET_TIMERSLACK)``): how much later
     than asked the kernel may end its sleeps, to batch wake-ups (50 µs by default; SCHED_FIFO
-    threads have none). Needs no privilege. None on success, else why not."""
-    libc_name = ctypes.util.find_library("c")
-    if libc_name is None or not os.path.exists("/proc/self/timerslack_ns"):
+    threads have none). Needs no privilege. None on success, else why not (never raises)."""
+    if not os.path.exists("/proc/self/timerslack_ns"):
         return "timer slack is a Linux setting"
-    libc = ctypes.CDLL(libc_name, use_errno=True)
-    if libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(max(1, int(nanoseconds))), 0, 0, 0) != 0:
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)  # this process's C library, no ldconfig lookup
+        done = libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(max(1, int(nanoseconds))), 0, 0, 0)
+    except (OSError, AttributeError) as err:
+        return f"prctl is not available ({err})"
+    if done != 0:
         return f"prctl(PR_SET_TIMERSLACK) refused ({os.strerror(ctypes.get_errno())})"
     return None
 

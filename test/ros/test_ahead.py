@@ -1,0 +1,80 @@
+"""The real-time node serving periods from frames computed ahead (ftrm_ros/ros/ahead.py).
+
+Oracles: re-simulation of the recording (ftrm_ros/tools/resim.py: the engine stepped from the
+recorded inputs, changes and resets, independent of the node's blocks) must equal the recorded tip
+deflections to the bit; the recording must hold one tip deflection per served step, on the 1 ms
+grid without a gap, through a parameter change, a pause and a reset that interrupt blocks; log
+times never go back; and the node's own counters say the rows came from blocks computed ahead.
+"""
+import numpy as np
+from conftest import call_service as call
+from rclpy.parameter import Parameter
+
+from ftrm_ros import testing
+from ftrm_ros.ros.ahead import AheadSinks
+from ftrm_ros.tools.resim import read_run, resimulate
+
+TIMEOUT = 30
+
+
+def test_served_rows_are_recorded_once_in_order_and_resimulate_bit_exact(ros, tmp_path, monkeypatch):
+    from rcl_interfaces.srv import SetParameters
+    from std_srvs.srv import SetBool, Trigger
+
+    from ftrm_ros.ros.node import SimNode
+    served = []
+    serve_rows = AheadSinks._serve_rows
+
+    def counting(self, block, lo, hi):
+        served.append(hi - lo)
+        return serve_rows(self, block, lo, hi)
+    monkeypatch.setattr(AheadSinks, "_serve_rows", counting)
+    path = tmp_path / "ahead.mcap"
+    sim = ros.add(SimNode(context=ros.context, parameter_overrides=[Parameter("record.path", value=str(path))]))
+    probe = ros.probe()
+
+    def steps(n):
+        start = sim.step_index
+        ros.wait_for(lambda: sim.step_index >= start + n, timeout=TIMEOUT, what=f"{n} more steps")
+
+    steps(250)
+    params = probe.create_client(SetParameters, "/ftrm_sim/set_parameters")
+    result = call(params, SetParameters.Request(parameters=[
+        Parameter("disturbance.frequency", value=40.0).to_parameter_msg()]), TIMEOUT)
+    assert all(r.successful for r in result.results)
+    ros.wait_for(lambda: sim.engine.config["disturbance.frequency"] == 40.0, timeout=TIMEOUT, what="40 rad/s")
+    steps(150)
+    pause = probe.create_client(SetBool, "/pause")
+    assert call(pause, SetBool.Request(data=True), TIMEOUT).success
+    ros.wait_for(lambda: sim.paused, timeout=TIMEOUT, what="paused")
+    paused_step = sim.step_index
+    assert sim.engine.step_index == paused_step  # settled: the engine at the served step
+    assert call(pause, SetBool.Request(data=False), TIMEOUT).success
+    ros.wait_for(lambda: not sim.paused, timeout=TIMEOUT, what="resumed")
+    steps(150)
+    assert call(probe.create_client(Trigger, "/reset"), Trigger.Request(), TIMEOUT).success
+    ros.wait_for(lambda: sim._time_offset_ns > 0, timeout=TIMEOUT, what="the reset applied")
+    steps(250)
+    sim.close()
+    final_ns = sim.now_ns
+    assert sim.engine.step_index == sim.step_index  # close() settled
+    assert sum(served) > 500, "the periods were not served from blocks computed ahead"
+    assert sim.recorder.messages_out_of_order == 0 and sim.recorder.messages_dropped == 0
+
+    messages, ending = testing.stream_messages(path)
+    assert ending == "complete"
+    times = {}
+    last = 0
+    for topic, log_time, _ in messages:  # in file order
+        assert log_time >= last, f"log time went back on {topic}"
+        last = log_time
+        times.setdefault(topic, []).append(log_time)
+    tip = np.array(times["/tip/deflection"], dtype=np.int64)
+    assert tip[-1] == final_ns, "the last served step is not in the file"
+    assert np.array_equal(np.diff(tip), np.full(tip.size - 1, 1_000_000)), "a served step missing or repeated"
+    for topic in ("/tip/position", "/joint_states", "/modes"):
+        assert times[topic] == times["/tip/deflection"], topic
+    run = read_run(path)
+    assert len(run.resets) == 1 and list(run.changes.values()) == [{"disturbance.frequency": 40.0}]
+    result = resimulate(path)
+    assert result.identical and result.compared == tip.size and not result.truncated, result
