@@ -3,8 +3,8 @@
 In real time the node's block is one publish period, and one step of ``Engine.advance`` with the
 messages built from it costs far more in Python overhead than in arithmetic (a 1-row frame, four
 1-row encoders). ``Lookahead`` runs the engine's batch path ahead instead: a *copy* of the engine
-(``copy.deepcopy``, the whole state) advances ``steps`` steps in one call, and the loop serves
-that frame's rows as their wall-clock times come. Nothing about when inputs take effect changes:
+(``copy_engine``: the whole state, the immutable models shared) advances ``steps`` steps in one
+call, and the loop serves that frame's rows as their wall-clock times come. Nothing about when inputs take effect changes:
 before anything is applied at a step boundary the loop calls :meth:`Lookahead.settle`, which
 advances the node's own engine to exactly the served step and drops what was computed beyond it;
 ``Engine.advance`` does not depend on how a run is cut into blocks (to the bit), so the rows
@@ -46,6 +46,19 @@ class Block:
         return self.first + len(self.frame)
 
 
+def copy_engine(engine: Engine) -> Engine:
+    """``copy.deepcopy`` of ``engine`` that shares its immutable models instead of copying them:
+    the modal and axial models, geometry, margins and plane models are frozen dataclasses, the
+    steppers hold only what the configuration built (their scan cache is deterministic); advancing
+    a copy never writes to them, and a boundary (which replaces them) settles and drops every copy
+    first. Measured: 250 µs instead of 520 µs for the paper's engine, 234 µs instead of 790 µs for
+    the gantry's (BENCHMARKS.md); ``test_lookahead.py`` holds the copies to the same bits."""
+    shared = [engine.modal, engine.geometry, getattr(engine, "stepper", None), engine.margins]
+    for plane in engine.planes:
+        shared += [plane, plane.modal, plane.axial, plane.stepper, plane.margins]
+    return copy.deepcopy(engine, {id(x): x for x in shared if x is not None})
+
+
 class Lookahead:
     """Blocks of frames ahead of ``engine`` and the step served so far (see the module docstring).
 
@@ -73,14 +86,14 @@ class Lookahead:
         served step: nothing is ahead)."""
         if self.blocks or self._copy is not None or self.engine.step_index != self.served:
             raise RuntimeError("start() with blocks ahead: settle() first")
-        return self._append(copy.deepcopy(self.engine), steps)
+        return self._append(copy_engine(self.engine), steps)
 
     def prepare_copy(self) -> bool:
         """First piece of the next block: copy the last block's engine. False if there is nothing
         to copy or a copy waits already."""
         if not self.blocks or self._copy is not None or len(self.blocks) > 1:
             return False
-        self._copy = copy.deepcopy(self.blocks[-1].engine)
+        self._copy = copy_engine(self.blocks[-1].engine)
         return True
 
     def prepare_advance(self, steps: int) -> Block | None:

@@ -135,3 +135,21 @@ def test_serving_with_nothing_ahead_and_starting_with_blocks_ahead_are_refused()
     ahead.start(10)
     with pytest.raises(RuntimeError, match="settle"):
         ahead.start(10)
+
+
+@pytest.mark.parametrize("name", ["paper", "gantry"])
+def test_a_copy_shares_the_frozen_models_and_nothing_it_advances(name):
+    """``copy_engine`` shares the models (same objects) but advancing the copy leaves the original's
+    state, step, peak and reference untouched: the original then produces the same rows itself."""
+    from ftrm_ros.sim.lookahead import copy_engine
+    engine = Engine(CONFIGS[name])
+    engine.advance(17)
+    before = (engine.state.copy(), engine.step_index, engine.peak_tip_deflection)
+    twin = copy_engine(engine)
+    assert twin.modal is engine.modal and twin.geometry is engine.geometry
+    assert all(a is b for a, b in zip(twin.planes, engine.planes, strict=True))
+    ahead = twin.advance(300)
+    assert np.array_equal(engine.state, before[0]) and (engine.step_index, engine.peak_tip_deflection) == before[1:]
+    again = engine.advance(300)
+    assert all(np.array_equal(rows(ahead, j)["tip"], rows(again, j)["tip"]) for j in (0, 150, 299))
+    assert np.array_equal(twin.state, engine.state)
