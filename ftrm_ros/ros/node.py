@@ -13,8 +13,8 @@ catches up instead of drifting. While no input publisher is matched, a period's 
 from frames computed ``AHEAD_S`` ahead on a copy of the engine (``ftrm_ros.sim.lookahead``; their
 messages built once a block, the next block prepared a piece a tick), and anything queued settles
 the engine at exactly the served step before it applies: the same steps, inputs and bits as one
-``Engine.advance`` a period, for a fraction of its Python overhead (BENCHMARKS.md). One that had to catch up more than one publish period counts as an overrun;
-if the loop ever falls more than 0.25 s behind, the anchor is moved (real time is lost, counted,
+``Engine.advance`` a period, for a fraction of its Python overhead (BENCHMARKS.md). A wake-up that
+had to catch up more than one publish period counts as an overrun; if the loop ever falls more than 0.25 s behind, the anchor is moved (real time is lost, counted,
 and reported) rather than bursting. With realtime_factor 0 it runs flat out, in blocks of
 ``FAST_BLOCK_S`` of simulated time while no input can arrive. The rclpy executor (main thread)
 serves parameters, services and input topics; their callbacks only validate and queue, under a
@@ -607,8 +607,7 @@ class SimNode(AheadSinks, FrameSinks, Node):
         Capped so that one block's work stays bounded (``FAST_BLOCK_MODE_STEPS`` mode-steps) and
         its messages fit in half the recorder's queue (the loop waits for room before a block)."""
         with self._queue_lock:
-            queued = bool(self._queued_params or self._queued_reset or self._queued_references
-                          or self._queued_pause is not None)
+            queued = self._queued()
         if queued or self.count_publishers(self.topic_setpoint) or self.count_publishers(self.topic_trajectory):
             return 1
         eng = self.engine
@@ -651,11 +650,15 @@ class SimNode(AheadSinks, FrameSinks, Node):
             self.done = True
         return steps
 
+    def _queued(self) -> bool:
+        """Whether a callback queued anything for the next boundary."""
+        return bool(self._queued_params or self._queued_reset or self._queued_references
+                    or self._queued_pause is not None)
+
     def _boundary_pending(self) -> bool:
         """Whether ``_apply_boundary`` has anything to do (a cheap look at the queues without
         the lock: what a callback queues just after it is taken at the next boundary)."""
-        return bool(self._queued_params or self._queued_reset or self._queued_references
-                    or self._queued_pause is not None or self.floquet.ready)
+        return self._queued() or self.floquet.ready
 
     def run_realtime_factor(self) -> float:
         """Simulated time over the wall time spent running (pauses excluded), since start-up."""

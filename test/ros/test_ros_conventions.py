@@ -58,12 +58,19 @@ def test_clock_is_published_by_default_at_clock_rate_with_the_stamps_instants(ro
                  and sim.pub_deflection.get_subscription_count(), TIMEOUT, what="/clock and tip matched")
     ros.wait_for(lambda: len(clock.messages) >= 30 and len(tip.messages) >= 300, TIMEOUT, clock.event,
                  "30 clock ticks and 300 tip deflections")
-    ticks = [ns_of(c.clock) for c in clock.messages[:30]]
+    ticks = [ns_of(c.clock) for c in clock.messages]
     period = 10_000_000  # 100 Hz of simulation time
-    assert ticks[0] % period == 0 and ticks == [ticks[0] + k * period for k in range(30)]
+    assert all(t % period == 0 for t in ticks) and all(b > a for a, b in zip(ticks, ticks[1:]))
     stamps = {ns_of(m.header.stamp) for m in tip.messages}
     inside = [t for t in ticks if min(stamps) <= t <= max(stamps)]
-    assert len(inside) >= 20 and set(inside) <= stamps, "clock values are not stamps of published steps"
+    # Every tick in order on the 100 Hz grid, and every tick a stamp of a published step, except
+    # where the node shed stream messages (counted: README, real time; a loaded machine at
+    # start-up makes it shed a few dozen ms, on the old loop as well).
+    missing_ticks = sum((b - a) // period - 1 for a, b in zip(ticks, ticks[1:]))
+    missing_stamps = [t for t in inside if t not in stamps]
+    shed = sim.outbox.dropped
+    assert missing_ticks <= shed, f"{missing_ticks} clock ticks missing, {shed} messages counted as shed"
+    assert len(inside) >= 20 and len(missing_stamps) <= shed, "clock values are not stamps of published steps"
 
 
 def test_clock_off_at_start_is_not_advertised(ros):
