@@ -113,14 +113,14 @@ class AheadSinks:
         return not self._inputs_matched()
 
     def _inputs_matched(self) -> bool:
+        """Whether a publisher is matched on ``stage/setpoint`` or ``stage/trajectory``."""
         return bool(self.count_publishers(self.topic_setpoint) or self.count_publishers(self.topic_trajectory))
 
     def _ahead_steps(self, first: int, duration_ns: int) -> int:
         """Steps of a block computed ahead from step ``first``: ``AHEAD_S``, not past sim.duration."""
         steps = max(1, min(int(round(AHEAD_S / self.engine.dt)), AHEAD_MAX_STEPS))
         if duration_ns > 0:
-            left = -(-(duration_ns - self._time_offset_ns - first * self._dt_ns) // self._dt_ns)
-            steps = max(1, min(steps, left))
+            steps = max(1, min(steps, self._steps_left(first, duration_ns)))
         return steps
 
     def _serve_ahead(self, steps: int, every: int, duration_ns: int) -> None:
@@ -133,8 +133,9 @@ class AheadSinks:
         self._finish_block()
         block = ahead.current
         if block is None:
-            if ahead.prepare_advance(self._ahead_steps(ahead.served, duration_ns)) is None:
-                ahead.start(self._ahead_steps(ahead.served, duration_ns))
+            size = self._ahead_steps(ahead.served, duration_ns)
+            if ahead.prepare_advance(size) is None:
+                ahead.start(size)
             block = ahead.current
         if block.payload is None:
             self._block_payload(block, every)

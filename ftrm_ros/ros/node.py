@@ -608,7 +608,7 @@ class SimNode(AheadSinks, FrameSinks, Node):
         its messages fit in half the recorder's queue (the loop waits for room before a block)."""
         with self._queue_lock:
             queued = self._queued()
-        if queued or self.count_publishers(self.topic_setpoint) or self.count_publishers(self.topic_trajectory):
+        if queued or self._inputs_matched():
             return 1
         eng = self.engine
         steps = min(int(FAST_BLOCK_S / eng.dt), FAST_BLOCK_MODE_STEPS // eng.modal.num_modes)
@@ -636,7 +636,7 @@ class SimNode(AheadSinks, FrameSinks, Node):
             steps = min(steps, every - self.step_index % every)
         duration_ns = int(round(eng.config["sim.duration"] * 1e9))
         if duration_ns > 0:
-            steps = max(1, min(steps, -(-(duration_ns - self.now_ns) // self._dt_ns)))
+            steps = max(1, min(steps, self._steps_left(self.step_index, duration_ns)))
         if self._first_step_wall is None:
             self._first_step_wall = time.monotonic()
         if one_period and self._ahead_wanted():
@@ -649,6 +649,10 @@ class SimNode(AheadSinks, FrameSinks, Node):
         if duration_ns > 0 and self.now_ns >= duration_ns:
             self.done = True
         return steps
+
+    def _steps_left(self, first: int, duration_ns: int) -> int:
+        """Steps from step ``first`` (since the last reset) to ``sim.duration`` = ``duration_ns``."""
+        return -(-(duration_ns - self._time_offset_ns - first * self._dt_ns) // self._dt_ns)
 
     def _queued(self) -> bool:
         """Whether a callback queued anything for the next boundary."""
