@@ -492,16 +492,40 @@ class _Singles:
                                     np.array(self.sequence, dtype=np.uint32))
 
 
+class _Rows:
+    """Consecutive ``write_rows`` batches of one channel and row size, with no single message of
+    the channel between them: written as one batch (their rows concatenated), which is where
+    :func:`ftrm_ros.bag.chunks.encode_chunks` puts them anyway (a channel's batches in hand-over
+    order), in one copy instead of one a batch."""
+
+    __slots__ = ("channel_id", "width", "parts")
+
+    def __init__(self, batch: MessageBatch):
+        self.channel_id = batch.channel_id
+        self.width = batch.data.shape[1]
+        self.parts = [batch]
+
+    def batch(self) -> MessageBatch:
+        parts = self.parts
+        if len(parts) == 1:
+            return parts[0]
+        return MessageBatch.trusted(self.channel_id, np.concatenate([b.data for b in parts]),
+                                    np.concatenate([b.log_time for b in parts]),
+                                    np.concatenate([b.publish_time for b in parts]),
+                                    np.concatenate([b.sequence for b in parts]))
+
+
 class _Staging:
     """Messages taken off the queue and not yet written, as parts in hand-over order (a part is
-    a :class:`MessageBatch` from ``write_rows`` or the :class:`_Singles` of one channel), and the
-    size of their Message records."""
+    the :class:`_Rows` of consecutive ``write_rows`` batches of one channel, the
+    :class:`_Singles` of one channel, or another batch), and the size of their Message records."""
 
-    __slots__ = ("parts", "singles", "bytes")
+    __slots__ = ("parts", "singles", "rows", "bytes")
 
     def __init__(self):
-        self.parts: list[MessageBatch | _Singles] = []
+        self.parts: list[MessageBatch | _Singles | _Rows] = []
         self.singles: dict[int, _Singles] = {}  # the channel's last part, if it is _Singles
+        self.rows: dict[int, _Rows] = {}        # the channel's last part, if it is _Rows
         self.bytes = 0
 
     def add_single(self, channel_id: int, data: bytes, log_time: int, publish_time: int,
@@ -510,6 +534,7 @@ class _Staging:
         if singles is None:
             singles = self.singles[channel_id] = _Singles(channel_id)
             self.parts.append(singles)
+            self.rows.pop(channel_id, None)  # later rows of the channel come after it
         singles.data.append(data)
         singles.log_time.append(log_time)
         singles.publish_time.append(publish_time)
@@ -517,17 +542,36 @@ class _Staging:
         self.bytes += MESSAGE_RECORD_OVERHEAD + len(data)
 
     def add_batch(self, batch: MessageBatch) -> None:
-        self.parts.append(batch)
-        self.singles.pop(batch.channel_id, None)  # later singles of the channel come after it
         self.bytes += batch.record_bytes()
+        if batch.is_rows:
+            self._add_rows(_Rows(batch))
+        else:
+            self._add_part(batch)
+
+    def _add_rows(self, group: _Rows) -> None:
+        last = self.rows.get(group.channel_id)
+        if last is not None and last.width == group.width:
+            last.parts.extend(group.parts)
+        else:
+            self._add_part(group)
+            self.rows[group.channel_id] = group
+
+    def _add_part(self, part: MessageBatch | _Singles | _Rows) -> None:
+        self.parts.append(part)
+        self.singles.pop(part.channel_id, None)  # later singles of the channel come after it
+        self.rows.pop(part.channel_id, None)
 
     def extend(self, other: _Staging) -> None:
-        self.parts.extend(other.parts)
+        for part in other.parts:
+            if type(part) is _Rows:
+                self._add_rows(part)
+            else:
+                self._add_part(part)
         self.singles = {}
         self.bytes += other.bytes
 
     def batches(self) -> list[MessageBatch]:
-        return [part.batch() if type(part) is _Singles else part for part in self.parts]
+        return [part if type(part) is MessageBatch else part.batch() for part in self.parts]
 
 
 class _Batch:

@@ -3,12 +3,15 @@ SCHED_FIFO priority, locked memory, and a wait that spins for the last stretch b
 
 Each is opt-in (``sim.realtime_priority``, ``sim.lock_memory``, ``sim.spin_before_deadline``)
 and each refusal by the OS comes back as a warning text instead of an exception: a simulator on
-a desktop without rtprio limits must still run. BENCHMARKS.md has the A/B measurements.
+a desktop without rtprio limits must still run. Always on, since they need no privilege: the
+physics thread's timer slack and, once the node is built, a quieter garbage collector
+(:func:`quiet_collector`). BENCHMARKS.md has the A/B measurements.
 """
 from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import gc
 import os
 import threading
 import time
@@ -69,6 +72,23 @@ def lock_memory() -> str | None:
         return (f"mlockall refused ({os.strerror(err)}): raise the memlock limit (ulimit -l unlimited) "
                 "or grant CAP_IPC_LOCK")
     return None
+
+
+#: Allocations between two young-generation collections after :func:`quiet_collector` (Python's
+#: default is 700).
+GC_THRESHOLD0 = 7000
+
+
+def quiet_collector(threshold0: int = GC_THRESHOLD0) -> None:
+    """Make the cyclic garbage collector's pauses of the whole process (it holds the GIL, so every
+    thread waits) shorter and rarer, once start-up is over: ``gc.freeze()`` moves every object
+    alive now (modules, the node, its models) to a generation no collection walks, and the young
+    generation is collected every ``threshold0`` allocations instead of 700. Garbage cycles are
+    still collected. Measured in the node recording in real time (BENCHMARKS.md): a full
+    collection 50 ms -> 3 ms, young collections 5 -> 1.2 a second."""
+    gc.freeze()
+    _, threshold1, threshold2 = gc.get_threshold()
+    gc.set_threshold(int(threshold0), threshold1, threshold2)
 
 
 def wait_until(deadline: float, stop: threading.Event, spin_s: float = 0.0) -> bool:

@@ -13,6 +13,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from ftrm_ros.model.errors import ParameterError
+from ftrm_ros.ros import realtime
 from ftrm_ros.ros.node import SimNode
 
 
@@ -50,6 +51,7 @@ def main(argv: list[str] | None = None) -> int:
             executor = SingleThreadedExecutor()
         node.get_logger().info(f"spinning with the {type(executor).__name__}")
         executor.add_node(node)
+        realtime.quiet_collector()  # start-up is over: shorter, rarer collector pauses
         while rclpy.ok() and not node.done:
             executor.spin_once(timeout_sec=0.1)
         if node.loop_error is not None:

@@ -3,6 +3,7 @@ kernel reports back (``prctl(PR_GET_TIMERSLACK)``, ``sched_getscheduler``), neve
 import ctypes
 import ctypes.util
 import os
+import subprocess
 import sys
 import threading
 
@@ -55,3 +56,33 @@ def test_wait_until_returns_early_when_stopped():
     assert realtime.wait_until(0.0, stop) is False
     stop.set()
     assert realtime.wait_until(float("inf"), stop, spin_s=0.001) is True
+
+
+QUIET_COLLECTOR_CHILD = """
+import gc, weakref
+from ftrm_ros.ros import realtime
+class Node:
+    pass
+kept = Node(); kept.me = kept                 # alive at start-up: frozen
+realtime.quiet_collector(5000)
+assert gc.get_freeze_count() > 1000, gc.get_freeze_count()
+assert gc.get_threshold()[0] == 5000
+cycle = Node(); cycle.me = cycle              # garbage after start-up, only the collector frees it
+dead = weakref.ref(cycle)
+del cycle
+gc.disable(); gc.enable()
+junk = [[] for _ in range(2000)]              # fewer allocations than the new threshold
+assert dead() is not None
+junk += [[] for _ in range(8000)]             # past it: collected without a gc.collect() call
+assert dead() is None
+assert kept.me is kept
+print("ok")
+"""
+
+
+def test_quiet_collector_freezes_start_up_objects_and_still_collects_cycles():
+    """In a fresh interpreter (the collector is process-wide): what exists is frozen, the young
+    generation waits for ``threshold0`` allocations, and a garbage cycle made afterwards is still
+    freed by the automatic collection."""
+    done = subprocess.run([sys.executable, "-c", QUIET_COLLECTOR_CHILD], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr

@@ -515,13 +515,15 @@ def file_messages(path: Path) -> list[tuple]:
                 for _s, channel, m in make_reader(stream, validate_crcs=True).iter_messages(log_time_order=False)]
 
 
-def test_write_rows_gives_the_same_file_as_single_writes(tmp_path, monkeypatch):
-    """The same messages, as one write() per message in tick order, or as blocks of 100 ticks
-    (one write_rows per topic, going back in time from topic to topic, plus single writes of the
-    rarer topic, inside batch()): byte-identical files (wall clock frozen for publish_time; only
-    size-triggered writes, so the chunking does not depend on timing)."""
+@pytest.mark.parametrize("block", [100, 20, 3])
+def test_write_rows_gives_the_same_file_as_single_writes(tmp_path, monkeypatch, block):
+    """The same messages, as one write() per message in tick order, or as blocks of ``block``
+    ticks (one write_rows per topic, going back in time from topic to topic, plus single writes
+    of the rarer topic, inside batch(); the short blocks put many batches of a channel in one
+    chunk, which the writer joins): byte-identical files (wall clock frozen for publish_time;
+    only size-triggered writes, so the chunking does not depend on timing)."""
     monkeypatch.setattr(recording, "time", FixedWallClock(1_750_000_000_123_456_789))
-    ticks, block = 600, 100
+    ticks = 600
     stamps, rows, rare = rows_mix(ticks)
     options = dict(flush_period_s=3600.0, chunk_size_bytes=8 * 1024, custom_data={"case": "rows"})
     (tmp_path / "single").mkdir()
@@ -536,6 +538,10 @@ def test_write_rows_gives_the_same_file_as_single_writes(tmp_path, monkeypatch):
         for a in range(0, ticks, block):
             with blocks.batch():
                 for topic in ROWS_TOPICS:
+                    if topic == "/clock" and (a // block) % 2:  # rows, then single writes, then rows
+                        for tick in range(a, a + block):
+                            assert blocks.write(topic, rows[topic][tick].tobytes(), int(stamps[tick]))
+                        continue
                     assert blocks.write_rows(topic, rows[topic][a:a + block], stamps[a:a + block]) == block
                 for tick in range(a, a + block):
                     if tick in rare:
