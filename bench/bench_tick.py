@@ -6,7 +6,8 @@ how late it wakes on this machine, with and without the timer slack the physics 
     .venv/bin/python bench/bench_tick.py --sleep-loop
 
 The wrappers add ~1 µs a call, so the per-call figures are upper bounds; the table is sorted by
-share of wall time. ``process CPU`` is this process's (node, executor, DDS threads) over the window.
+share of wall time. A tick that returns no sleep ended after the next tick was due: their count is
+printed (a real-time tick should end well before the next). ``process CPU`` is this process's (node, executor, DDS threads) over the window.
 """
 from __future__ import annotations
 
@@ -58,11 +59,15 @@ def wrap(acc, cnt, cls, name) -> None:
 
     def timed(*args, **kwargs):
         start = time.perf_counter()
+        result = None
         try:
-            return function(*args, **kwargs)
+            result = function(*args, **kwargs)
+            return result
         finally:
             acc[key] += time.perf_counter() - start
             cnt[key] += 1
+            if name == "_tick" and result == 0.0:  # no sleep: it ended after the next tick was due
+                cnt["late ticks"] += 1
     setattr(cls, name, timed)
 
 
@@ -104,6 +109,7 @@ def node_ticks(seconds: float, params: list[str]) -> None:
         rclpy.shutdown()
     print(f"wall {wall:.1f} s, process CPU {cpu / wall * 100:.1f} %, {cnt['SimNode._tick'] / wall:.0f} ticks/s, "
           f"load average {os.getloadavg()[0]:.2f}")
+    print(f"ticks that ended after the next tick was due: {cnt['late ticks']} of {cnt['SimNode._tick']}")
     for key, total in sorted(acc.items(), key=lambda kv: -kv[1]):
         print(f"{key:32s} {total / wall * 100:6.2f} % of wall  {total / max(cnt[key], 1) * 1e6:8.1f} us/call  "
               f"{cnt[key] / wall:7.0f} calls/s")
