@@ -81,6 +81,26 @@ def geometric_stiffness(modal: ModalModel) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class LoadedModes:
+    """Small transverse vibration of one plane about a constant axial load a_ax: the modes of
+    (K + a_ax G) v = Ω² M v, with what the stability margins of the plane take from a modal model
+    (``ftrm_ros.model.stability.margins``). ``tip_participation`` is, per loaded mode, its share of
+    the tip deflection times its share of the base excitation, (φ(L)ᵀ v_n)(v_nᵀ M Γ) [m], so that
+    the stationary tip amplitude of mode n is |p_n| γ ε² / √((Ω_n² − ε²)² + (2ζ_n Ω_n ε)²) as for
+    the unloaded modes; ``zeta`` is the modal damping's diagonal in the loaded modes over 2Ω_n (the
+    off-diagonal coupling it leaves out is second order in the damping; docs/axial.md)."""
+
+    axial_acceleration: float  # a_ax [m/s²] (> 0 tension)
+    omega: np.ndarray          # Ω_n [rad/s], ascending
+    zeta: np.ndarray           # ζ_n of the loaded modes
+    tip_participation: np.ndarray  # p_n of the loaded modes [m]
+
+    @property
+    def num_modes(self) -> int:
+        return self.omega.size
+
+
+@dataclass(frozen=True)
 class AxialModel:
     """The modal model of one bending plane together with its geometric stiffness.
 
@@ -115,6 +135,22 @@ class AxialModel:
             raise ParameterError("axial.acceleration", axial_acceleration,
                                  f"must be > {-self.buckling_acceleration():.6g} m/s^2 (the buckling load)")
         return np.sqrt(squared)
+
+    def loaded_modes(self, axial_acceleration: float) -> LoadedModes:
+        """The modes of the plane under a constant a_ax (:class:`LoadedModes`); equal to the
+        unloaded ones to rounding at a_ax = 0. Raises ParameterError at or past buckling."""
+        a = check_real("axial.acceleration", axial_acceleration, low=-1e6, high=1e6, unit="m/s^2")
+        squared, v = eigh(np.diag(self.stiffness) + a * self.geometric, np.diag(self.mass))  # vᵀ M v = I
+        if squared[0] <= 0.0:
+            raise ParameterError("axial.acceleration", axial_acceleration,
+                                 f"must be > {-self.buckling_acceleration():.6g} m/s^2 (the buckling load)")
+        modal = self.modal
+        tip = modal.shape(np.array([modal.beam.length]))[:, 0]        # φ_n(L): η_n = φ_n(L) q_n
+        excitation = self.mass * modal.tip_participation / tip          # M Γ (p_n = Γ_n φ_n(L))
+        omega = np.sqrt(squared)
+        damping = (v * (2.0 * modal.zeta * modal.omega * self.mass)[:, None]).T @ v  # vᵀ C v
+        return LoadedModes(axial_acceleration=a, omega=omega, zeta=np.diag(damping) / (2.0 * omega),
+                           tip_participation=(tip @ v) * (v.T @ excitation))
 
     def buckling_acceleration(self) -> float:
         """a_cr > 0 [m/s²]: the smallest compression (a_ax = −a_cr) with det(K − a_cr G) = 0.

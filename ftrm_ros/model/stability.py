@@ -110,6 +110,10 @@ def paper_eq30_half_width(model: ModalModel, amplitude: float) -> np.ndarray:
 def margins(model: ModalModel, harmonics, criterion: str = "amplitude", tolerance: float = 1e-3) -> ModeMargins:
     """Margins of every mode against every harmonic; each mode keeps its worst (smallest) margin.
 
+    ``model`` is a ``ModalModel``, or for the ``amplitude`` criterion anything with its ``omega``,
+    ``zeta``, ``tip_participation`` and ``num_modes`` (``ftrm_ros.model.axial.LoadedModes``: the
+    modes of a plane under a constant axial load).
+
     ``harmonics`` is a sequence of (γ, ε, φ). With no active harmonic (γ = 0 or ε = 0 everywhere)
     the margin is |ε − ω_n| with zero half-width and zero predicted amplitude.
     """

@@ -75,7 +75,8 @@ class Engine:
     def _build(self, config: dict[str, Any]) -> tuple:
         """Geometry and planes for ``config`` (no state is touched); refuses a buckled arm."""
         geo = geometry(config)
-        built = [build_plane(config, geo, plane) for plane in geo.planes]
+        load = self._constant_axial(config, geo)
+        built = [build_plane(config, geo, plane, axial_load=load) for plane in geo.planes]
         check_buckling(built, config, geo.static_axial, self._constant_axial(config, geo))
         return geo, built
 
@@ -91,7 +92,8 @@ class Engine:
 
     def _rebuild_harmonics(self, config: dict[str, Any]) -> None:
         """A live change of the disturbance: new harmonics and margins per plane, same models."""
-        self.planes = [build_plane(config, self.geometry, p.name, self._phase_offset, p.modal, p.axial)
+        load = self._constant_axial(config, self.geometry)
+        self.planes = [build_plane(config, self.geometry, p.name, self._phase_offset, p.modal, p.axial, load)
                        for p in self.planes]
         for plane, stream in zip(self.planes, self._streams):
             set_harmonics(stream, plane)
@@ -148,7 +150,9 @@ class Engine:
             merged.update(live)
             config = validate(merged)
             old_profile = self.config["motion.profile"]
-            if any(n.startswith(("disturbance.", "stability.")) for n in live):
+            margins_load = self.geometry.axial_loaded and self._constant_axial(config, self.geometry) \
+                != self._constant_axial(self.config, self.geometry)  # the margins' axial load changes
+            if margins_load or any(n.startswith(("disturbance.", "stability.")) for n in live):
                 # A new ε keeps the disturbance's phase εt + φ continuous (s does not jump; ṡ changes by
                 # γ(ε_new − ε_old) cos θ):
                 # the engine adds (ε_old − ε_new) t to φ. γ or φ themselves change at once.

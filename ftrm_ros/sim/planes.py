@@ -59,9 +59,14 @@ def _modal(config: dict[str, Any], plane: str) -> ModalModel:
 
 
 def build_plane(config: dict[str, Any], geo: Geometry, plane: str, phase_offset: float = 0.0,
-                modal: ModalModel | None = None, axial: AxialModel | None = None) -> PlaneModel:
+                modal: ModalModel | None = None, axial: AxialModel | None = None,
+                axial_load: float = 0.0) -> PlaneModel:
     """One plane of ``config`` (a validated configuration); ``modal``/``axial`` reuse a built model
-    (a live change of the disturbance rebuilds the harmonics only)."""
+    (a live change of the disturbance rebuilds the harmonics only). The margins of a plane under
+    an axial load take its modes under the constant part of it, ``axial_load`` [m/s²]
+    (``AxialModel.loaded_modes``: a hanging arm's first mode 16.23 rad/s, not the unloaded 15.38),
+    unless the arm is at or past buckling there (refused by ``check_buckling``) or the criterion
+    is the paper's Eq. 30 (which knows no axial load)."""
     direction = geo.plane_direction(plane)
     if modal is None:
         modal = _modal(config, plane)
@@ -77,7 +82,11 @@ def build_plane(config: dict[str, Any], geo: Geometry, plane: str, phase_offset:
     if axial is None:
         stepper = ModalStepper(modal.omega, modal.zeta, modal.tip_participation, config["sim.dt"], harmonics)
     (gamma, eps, phi), = harmonics
-    plane_margins = margins(modal, ((abs(gamma), eps, phi),), config["stability.criterion"],
+    modes = modal
+    if axial is not None and config["stability.criterion"] == "amplitude" \
+            and axial.frequency_squared(axial_load)[0] > 0.0:
+        modes = axial.loaded_modes(axial_load)
+    plane_margins = margins(modes, ((abs(gamma), eps, phi),), config["stability.criterion"],
                             config["stability.tolerance"])
     return PlaneModel(name=plane, direction=direction, modal=modal, axial=axial, harmonics=harmonics,
                       stepper=stepper, margins=plane_margins, inputs=tuple(geo.joints_along(direction)),

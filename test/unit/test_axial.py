@@ -11,7 +11,7 @@ from scipy.special import jv
 
 from ftrm_ros.model.axial import build_axial_model, plane_beam
 from ftrm_ros.model.errors import ParameterError
-from ftrm_ros.model.params import BeamParams, ModelParams
+from ftrm_ros.model.params import BeamParams, Damping, ModelParams
 
 
 def greenhill() -> float:
@@ -129,3 +129,38 @@ def test_bad_input_is_named():
         model.frequencies(-100.0)
     with pytest.raises(ParameterError, match="model.forcing"):
         build_axial_model(model=ModelParams(forcing="paper"))
+
+
+@pytest.mark.parametrize("a", [9.81, -9.81, 50.0])
+@pytest.mark.parametrize("zeta, rtol", [(0.0, 1e-9), (0.02, 1e-4)])
+def test_loaded_modes_sum_to_the_coupled_frequency_response(a, zeta, rtol):
+    """The stationary tip response to a transverse base shake γ e^{iεt}, from the coupled
+    equations (W + aĜ − ε² + iεC) η = p γ ε² solved directly (a second method), equals the sum over
+    ``loaded_modes``' modes of p_n γ ε² / (Ω_n² − ε² + 2iζ_nΩ_nε): to rounding without damping (1e-9
+    at 0.1 % from a resonance), to 1e-4 with 2 % damping (the coupling its diagonal damping leaves out, second
+    order in ζ); its first frequency is
+    the loaded one of the published values (16.2264 hanging, 14.4809 standing)."""
+    model = build_axial_model(BeamParams(), ModelParams(num_modes=5, damping=Damping(zeta)))
+    loaded = model.loaded_modes(a)
+    m = model.modal
+    for eps in (5.0, 0.999 * loaded.omega[0], 40.0, 1.001 * loaded.omega[1], 300.0):
+        coupled = np.diag(m.omega**2) + a * model.geometric_tip - eps**2 * np.eye(m.num_modes) \
+            + 1j * eps * np.diag(2.0 * m.zeta * m.omega)
+        direct = np.linalg.solve(coupled, m.tip_participation * eps**2).sum()
+        modal = np.sum(loaded.tip_participation * eps**2
+                       / (loaded.omega**2 - eps**2 + 2j * loaded.zeta * loaded.omega * eps))
+        assert abs(modal - direct) <= rtol * abs(direct), eps
+    if a == 9.81:
+        assert loaded.omega[0] == pytest.approx(16.2264, abs=2e-3)  # 5 modes; 20 modes: 1e-4 above
+    elif a == -9.81:
+        assert loaded.omega[0] == pytest.approx(14.4809, abs=2e-3)
+
+
+def test_loaded_modes_without_load_are_the_unloaded_modes_and_past_buckling_are_refused():
+    model = build_axial_model(BeamParams(), ModelParams(num_modes=5, damping=Damping(0.01)))
+    loaded = model.loaded_modes(0.0)
+    np.testing.assert_allclose(loaded.omega, model.modal.omega, rtol=1e-13)
+    np.testing.assert_allclose(loaded.zeta, model.modal.zeta, rtol=1e-12)
+    np.testing.assert_allclose(loaded.tip_participation, model.modal.tip_participation, rtol=1e-12)
+    with pytest.raises(ParameterError, match="buckling"):
+        model.loaded_modes(-1.01 * model.buckling_acceleration())

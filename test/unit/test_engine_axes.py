@@ -444,3 +444,44 @@ def test_the_papers_layout_takes_a_shortcut_with_the_general_paths_bits(config, 
                 assert all(np.array_equal(x, y) for x, y in zip(a, b)), field.name
             else:
                 assert (a is None and b is None) or np.array_equal(a, b), field.name
+
+
+# -- 10. the margins of an axially loaded arm ------------------------------------------------------
+
+SHAKEN_SIDEWAYS = {"disturbance.axis": "+x", "disturbance.amplitude": 1e-3, "disturbance.frequency": 15.0}
+
+
+@pytest.mark.parametrize("arm, omega_1", [(HANGING, 16.2264), (STANDING, 14.4809)], ids=["hanging", "standing"])
+def test_the_margins_of_a_vertical_arm_are_about_its_loaded_modes(arm, omega_1):
+    """A vertical arm shaken sideways: its thickness plane's margins are those of the modes under
+    gravity (the published loaded first frequencies, as test_axial.py; 5 modes to 2e-3), not the
+    unloaded 15.3788 rad/s, and equal ``margins`` of ``AxialModel.loaded_modes`` at g."""
+    from ftrm_ros.model.stability import margins
+    engine = Engine({**arm, **SHAKEN_SIDEWAYS})
+    plane = engine.planes[0]
+    assert plane.name == "thickness" and plane.margins.omega[0] == pytest.approx(omega_1, abs=2e-3)
+    assert abs(plane.margins.omega[0] - 15.3788) > 0.8
+    (gamma, eps, phi), = plane.harmonics
+    assert (abs(gamma), eps) == (1e-3, 15.0)
+    expected = margins(plane.axial.loaded_modes(G if arm is HANGING else -G), ((abs(gamma), eps, phi),),
+                       engine.config["stability.criterion"], engine.config["stability.tolerance"])
+    np.testing.assert_array_equal(plane.margins.margin, expected.margin)
+
+
+def test_a_live_acceleration_along_the_arm_moves_its_margins_with_the_load():
+    """Constant acceleration of the z joint pulls on the hanging arm (a_ax = g + a): the margins
+    are rebuilt at the new load (margins_version counts it) and their first frequency is the
+    loaded one there; a change that leaves the load as it was rebuilds nothing."""
+    config = {**HANGING, **SHAKEN_SIDEWAYS, "motion.profile": "constant_acceleration", "motion.axis": "+z",
+              "motion.acceleration": 0.0}
+    engine = Engine(config)
+    axial = engine.planes[0].axial
+    version, first = engine.margins_version, engine.planes[0].margins.omega[0]
+    assert first == pytest.approx(axial.frequencies(G)[0], rel=1e-12)
+    engine.apply({"motion.acceleration": 5.0})
+    assert engine.margins_version == version + 1
+    moved = engine.planes[0].margins.omega[0]
+    assert abs(moved - first) > 0.1
+    assert any(moved == pytest.approx(axial.frequencies(G + sign * 5.0)[0], rel=1e-12) for sign in (1, -1))
+    engine.apply({"motion.velocity": 0.3})  # not the load
+    assert engine.margins_version == version + 1
