@@ -39,6 +39,8 @@ class Sample:
     failed_publications: int
     large_deflection: bool
     last_error: str = ""
+    buckled_steps: int = 0   # steps that ended with the arm compressed at or past its buckling load
+    buckling_load: float = float("inf")  # [m/s²]
 
 
 class Health:
@@ -59,6 +61,9 @@ class Health:
         seen = {}
         if sample.large_deflection:
             seen["large"] = "tip deflection above 3 % of L: past linear theory"
+        if sample.buckled_steps > last.buckled_steps:
+            seen["buckled"] = (f"arm compressed at or past its buckling load ({sample.buckling_load:.4g} m/s^2 along it) "
+                               f"for {sample.buckled_steps - last.buckled_steps} steps: the linear model diverges there")
         behind = sample.lost_real_time_s > last.lost_real_time_s or (not sample.paused and sample.lag_s > BEHIND_S)
         if behind:
             seen["late"] = "falling behind real time"
@@ -76,7 +81,8 @@ class Health:
         for key, text in seen.items():
             self._hold[key] = HOLD_REPORTS if key != "large" else 1  # a deflection is a state, not an event
             self._texts[key] = text
-        reasons = [self._texts[key] for key in ("large", "late", "shed", "failed") if self._hold.get(key, 0) > 0]
+        reasons = [self._texts[key] for key in ("large", "buckled", "late", "shed", "failed")
+                   if self._hold.get(key, 0) > 0]
         for key in list(self._hold):
             self._hold[key] -= 1
         return reasons

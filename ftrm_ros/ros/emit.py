@@ -267,7 +267,8 @@ class FrameSinks:
         reasons = self.health.update(diagnostics.Sample(
             lag_s=self._lag_s(), paused=self.paused, lost_real_time_s=self.lost_real_time_s,
             dropped_publications=self.outbox.dropped, failed_publications=self.outbox.errors,
-            large_deflection=large, last_error=str(self.outbox.last_error)))
+            large_deflection=large, last_error=str(self.outbox.last_error), buckled_steps=eng.buckled_steps,
+            buckling_load=eng.buckling_load))
         rec = self.recorder
         values = {"achieved_realtime_factor": f"{self.achieved_realtime_factor():.4f}",
                   "step_overruns": str(self.overruns), "lost_real_time [s]": f"{self.lost_real_time_s:.3f}",
@@ -279,6 +280,10 @@ class FrameSinks:
                   "dropped_publications": str(self.outbox.dropped),
                   "failed_publications": str(self.outbox.errors),
                   "recording": str(rec.path) if rec else "off"}
+        if eng.geometry.axial_loaded:
+            values.update({"peak_axial_compression [m/s^2]": f"{eng.peak_compression:.6g}",
+                           "buckling_load [m/s^2]": f"{eng.buckling_load:.6g}",
+                           "steps_past_buckling": str(eng.buckled_steps)})
         if rec is not None:
             values.update({"recorded_messages": str(rec.messages_written), "dropped_messages": str(rec.messages_dropped),
                            "recording_error": str(rec.error) if rec.error else ""})

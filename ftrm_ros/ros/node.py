@@ -712,6 +712,9 @@ class SimNode(AheadSinks, FrameSinks, Node):
                  f"lost real time {self.lost_real_time_s:.3f} s"]
         if eng.peak_tip_deflection > 0.03 * eng.modal.beam.length:
             lines.append("warning: the tip deflection exceeded 3 % of L, the edge of linear beam theory")
+        if eng.buckled_steps:
+            lines.append(f"warning: the arm was compressed at or past its buckling load ({eng.buckling_load:.4g} m/s^2) "
+                         f"in {eng.buckled_steps} steps, where the linear model diverges")
         parts = [text for count, text in (
             (self.diverted, f"{self.diverted} slow stretches (publishing moved to its thread for {DIVERT_S:g} s each)"),
             (self.outbox.dropped, f"{self.outbox.dropped} live messages shed"),

@@ -194,6 +194,13 @@ class Engine:
         self._hold = [0.0] * joints
         self._phase_offset = 0.0
         self.peak_tip_deflection = 0.0
+        # Compression along the arm: its smallest buckling load over the planes [m/s²] (inf without
+        # an axial load), the largest compression since the reset and, over the engine's life, the
+        # steps that ended at or past buckling (a servo move along the arm can get there).
+        self.buckling_load = min((p.axial.buckling_acceleration() for p in planes if p.axial is not None),
+                                 default=math.inf)
+        self.peak_compression = 0.0
+        self.buckled_steps = getattr(self, "buckled_steps", 0)
 
     # The first joint's names (the paper's stage).
     @property
@@ -388,6 +395,11 @@ class Engine:
         peak = float(np.abs(frame.tip).max())
         if peak > self.peak_tip_deflection:
             self.peak_tip_deflection = peak
+        if frame.axial is not None:
+            compression = -float(frame.axial.min())
+            self.peak_compression = max(self.peak_compression, compression)
+            if compression >= self.buckling_load:
+                self.buckled_steps += int(np.count_nonzero(frame.axial <= -self.buckling_load))
         return frame
 
     def _axial_kicks(self, first: int, steps: int, acc: list[np.ndarray]) -> np.ndarray | None:

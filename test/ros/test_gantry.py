@@ -90,6 +90,11 @@ def test_gantry_streams_every_joint_both_planes_and_latched_floquet(ros):
     ros.wait_for(lambda: len(diag.messages) > count + 1, TIMEOUT, diag.event, "diagnostics after the change")
     levels = {s.name: s.level for s in diag.messages[-1].status}
     assert levels["/ftrm_sim: floquet thickness"] == b"\x02" and levels["/ftrm_sim: floquet width"] == b"\x00"
+    simulator = next(s for s in diag.messages[-1].status if s.name == "/ftrm_sim: simulator")
+    values = {v.key: v.value for v in simulator.values}
+    # The arm hangs: gravity pulls it, the 1 mm shake at 32 rad/s takes ~1 m/s² of it, no compression.
+    assert float(values["buckling_load [m/s^2]"]) == pytest.approx(sim.engine.buckling_load, rel=1e-5)
+    assert values["steps_past_buckling"] == "0" and float(values["peak_axial_compression [m/s^2]"]) == 0.0
 
     # One setpoint, three positions: x and y go there, z stays.
     pub = probe.create_publisher(JointTrajectoryPoint, "/stage/setpoint", 10)

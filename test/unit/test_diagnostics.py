@@ -73,3 +73,15 @@ def test_large_deflection_is_a_state_shown_exactly_while_it_lasts():
     got = [health.update(sample(large_deflection=f)) for f in flags]
     assert [bool(r) for r in got] == flags
     assert got[0] == ["tip deflection above 3 % of L: past linear theory"]
+
+
+def test_steps_past_buckling_warn_with_the_load_and_the_count_then_clear():
+    """The engine's cumulative count of steps at or past the buckling load: a rise is reported
+    (with the load and the steps since the last report) and held like the other events."""
+    health = Health()
+    assert health.update(sample(buckled_steps=0, buckling_load=86.2178)) == []
+    got = health.update(sample(buckled_steps=12, buckling_load=86.2178))
+    assert got == ["arm compressed at or past its buckling load (86.22 m/s^2 along it) for 12 steps: "
+                   "the linear model diverges there"]
+    held = [health.update(sample(buckled_steps=12, buckling_load=86.2178)) for _ in range(HOLD_REPORTS)]
+    assert held == [got] * (HOLD_REPORTS - 1) + [[]]

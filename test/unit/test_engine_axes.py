@@ -485,3 +485,37 @@ def test_a_live_acceleration_along_the_arm_moves_its_margins_with_the_load():
     assert any(moved == pytest.approx(axial.frequencies(G + sign * 5.0)[0], rel=1e-12) for sign in (1, -1))
     engine.apply({"motion.velocity": 0.3})  # not the load
     assert engine.margins_version == version + 1
+
+
+# -- 11. compression past buckling during a move --------------------------------------------------
+
+def test_a_servo_move_along_the_arm_past_its_buckling_load_is_counted():
+    """The hanging strip buckles under a compression a_cr = 7.837 EI/(ρA L³) = 86.21 m/s²
+    (Greenhill). z setpoints 5 cm up and down with the servo's acceleration limit at 200 m/s²:
+    the servo's acceleration or braking turns gravity's tension into a compression past a_cr for a
+    while; the engine counts exactly the steps whose a_ax (frame.axial) is at or below −a_cr, and
+    peak_compression is the largest −a_ax, at most the servo's limit less gravity's 9.81. Nothing
+    is refused: the move happens (the linear model then diverges, which /diagnostics and the
+    summary report)."""
+    rho_a, ei, _, length = beam_constants({})
+    critical = greenhill() * ei / (rho_a * length**3)
+    counted = []
+    for target in (0.05, -0.05):
+        engine = Engine({**HANGING, **AT_REST, "motion.profile": "setpoint", "stage.max_acceleration": 200.0})
+        assert critical < engine.buckling_load < 1.0001 * critical  # 5 modes: Rayleigh–Ritz, from above
+        engine.apply_boundary(reference={2: make_setpoints(0.0, XYZ, [0.0, 0.0, target])[2]})
+        axial = np.concatenate([engine.advance(100).axial for _ in range(5)])
+        compressed = int(np.count_nonzero(axial <= -engine.buckling_load))
+        assert engine.buckled_steps == compressed
+        assert engine.peak_compression == max(0.0, -float(axial.min()))
+        assert engine.peak_compression <= 200.0 - G + 1e-9
+        counted.append(compressed)
+    assert max(counted) > 0
+
+
+def test_gravity_and_slow_moves_never_count_as_buckling():
+    engine = Engine({**HANGING, **AT_REST, "motion.profile": "setpoint"})
+    engine.apply_boundary(reference={2: make_setpoints(0.0, XYZ, [0.0, 0.0, 0.01])[2]})
+    engine.advance(500)
+    assert engine.buckled_steps == 0 and 0.0 <= engine.peak_compression < engine.buckling_load
+    assert math.isinf(Engine().buckling_load) and Engine().buckled_steps == 0  # the paper's arm: no axial load
