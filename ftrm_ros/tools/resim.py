@@ -4,14 +4,17 @@
 the file's parameter set at start, every applied parameter change, every ``reset`` and every
 applied setpoint/trajectory with the simulation time of the step boundary it took effect at
 (``log_time``), replays them into a fresh :class:`ftrm_ros.sim.engine.Engine` in the node's order
-(parameters, reset, input, step; node.py's docstring), and compares the engine's tip deflection
-with every recorded ``tip/deflection`` message. It needs no ROS graph: messages are decoded with
+(parameters, reset, input, step; node.py's docstring), and compares, to the bit, the engine's
+output with every recorded message of the high-rate topics at its stamp: ``tip/deflection``
+(x, y, z), ``tip/position``, ``joint_states`` (every joint's position, velocity and effort) and
+``modes`` (η of every plane). It needs no ROS graph: messages are decoded with
 ``rclpy.serialization.deserialize_message``, which does not need ``rclpy.init``.
 """
 from __future__ import annotations
 
 import argparse
 import bisect
+import math
 import sys
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -21,7 +24,7 @@ from rclpy.parameter import parameter_value_to_python
 from rclpy.serialization import deserialize_message
 
 from ftrm_ros.bag.reader import McapRecording, RecordingFileError
-from ftrm_ros.ros.topics import role_of
+from ftrm_ros.ros.topics import BY_ROLE, role_of
 from ftrm_ros.sim.engine import Engine
 from ftrm_ros.sim.reference import reference_from_message
 
@@ -35,7 +38,22 @@ class RecordedRun:
     resets: set = field(default_factory=set)       # node times [ns]
     inputs: dict = field(default_factory=dict)     # node time [ns] -> [(kind, msg), …] in file order
     tip: list = field(default_factory=list)        # (stamp ns, w) of tip/deflection
+    others: dict = field(default_factory=dict)     # role (STREAMS) -> [(stamp ns, values)] of its messages
     truncated: bool = False
+
+
+def _stamp(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+#: The other high-rate topics compared: role -> (values of a recorded message, values of a frame's row j).
+STREAMS = {
+    "position": (lambda m: (m.point.x, m.point.y, m.point.z), lambda f, j: tuple(f.tip_position[j].tolist())),
+    "joints": (lambda m: (*m.position, *m.velocity, *m.effort),
+               lambda f, j: (*f.joint_position[j].tolist(), *f.joint_velocity[j].tolist(), *f.joint_effort[j].tolist())),
+    "modes": (lambda m: tuple(m.data),
+              lambda f, j: tuple(x for eta in f.plane_eta for x in eta[j].tolist())),
+}
 
 
 def _node_time(log_time: int) -> int:
@@ -44,15 +62,20 @@ def _node_time(log_time: int) -> int:
 
 
 def read_run(path: str | Path) -> RecordedRun:
-    """Read the parameters, inputs and tip deflections of a recording (tolerates a cut tail)."""
+    """Read the parameters, inputs and high-rate outputs of a recording (tolerates a cut tail)."""
     from geometry_msgs.msg import Vector3Stamped
     from rcl_interfaces.msg import ParameterEvent
     from std_msgs.msg import String
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     run = RecordedRun()
+    from geometry_msgs.msg import PointStamped
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
     kinds = {"rcl_interfaces/msg/ParameterEvent": ParameterEvent, "std_msgs/msg/String": String,
-             "geometry_msgs/msg/Vector3Stamped": Vector3Stamped,
+             "geometry_msgs/msg/Vector3Stamped": Vector3Stamped, "geometry_msgs/msg/PointStamped": PointStamped,
+             "sensor_msgs/msg/JointState": JointState, "std_msgs/msg/Float64MultiArray": Float64MultiArray,
              "trajectory_msgs/msg/JointTrajectoryPoint": JointTrajectoryPoint,
              "trajectory_msgs/msg/JointTrajectory": JointTrajectory}
     with McapRecording(path) as recording:
@@ -64,7 +87,7 @@ def read_run(path: str | Path) -> RecordedRun:
                 continue
             role = role_of(channel.topic, type_name)
             now = _node_time(message.log_time)
-            if role not in ("parameters", "events", "setpoint", "trajectory", "deflection"):
+            if role not in ("parameters", "events", "setpoint", "trajectory", "deflection", *STREAMS):
                 continue
             msg = deserialize_message(message.data, cls)
             if role == "parameters":
@@ -79,7 +102,10 @@ def read_run(path: str | Path) -> RecordedRun:
                 run.inputs.setdefault(now, []).append((role, msg))
             elif role == "deflection":
                 v = msg.vector
-                run.tip.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, (v.x, v.y, v.z)))
+                run.tip.append((_stamp(msg), (v.x, v.y, v.z)))
+            else:  # modes has no header: its log time is its step's simulation time
+                stamp = now if role == "modes" else _stamp(msg)
+                run.others.setdefault(role, []).append((stamp, STREAMS[role][0](msg)))
         run.truncated = recording.truncated
     if not run.initial:
         raise ValueError(f"{path}: no parameter set recorded (not an ftrm_ros sim recording?)")
@@ -89,14 +115,15 @@ def read_run(path: str | Path) -> RecordedRun:
 
 @dataclass(frozen=True)
 class Comparison:
-    compared: int
-    max_difference: float
-    identical: bool
+    compared: int           # tip deflections compared
+    max_difference: float   # largest |difference| of any compared value (m, m/s, N, ...)
+    identical: bool         # every compared message of every topic equal to the bit
     truncated: bool
+    others: dict = field(default_factory=dict)  # role -> messages compared (tip/position, joint_states, modes)
 
 
 def resimulate(path: str | Path) -> Comparison:
-    """Re-run the recording and compare tip deflections bit for bit."""
+    """Re-run the recording and compare its high-rate topics bit for bit (module docstring)."""
     run = read_run(path)
     config = {k: v for k, v in run.initial.items() if k not in ("record.path", "replay.input")}
     engine = Engine(config)
@@ -108,6 +135,13 @@ def resimulate(path: str | Path) -> Comparison:
     recorded = defaultdict(list)
     for stamp_ns, w in run.tip:
         recorded[stamp_ns].append(w)
+    others = {}
+    for role, messages in run.others.items():
+        by_stamp = defaultdict(list)
+        for stamp_ns, values in messages:
+            by_stamp[stamp_ns].append(values)
+        others[role] = by_stamp
+    counts = dict.fromkeys(others, 0)
     compared, worst, identical = 0, 0.0, True
     now = 0
     events = sorted(set(run.changes) | run.resets | set(run.inputs))
@@ -125,25 +159,37 @@ def resimulate(path: str | Path) -> Comparison:
         steps = max(1, -(-(min(upcoming, end_ns + dt_ns) - now) // dt_ns))
         frame = engine.advance(steps)
         stamps = offset_ns + frame.steps * dt_ns
-        for stamp_ns, w in zip(stamps.tolist(), frame.deflection.tolist()):
+        for j, (stamp_ns, w) in enumerate(zip(stamps.tolist(), frame.deflection.tolist())):
             for recorded_w in recorded.get(stamp_ns, ()):  # the whole tip deflection (x, y, z)
                 compared += 1
                 worst = max(worst, *(abs(a - b) for a, b in zip(w, recorded_w)))
                 identical &= tuple(w) == tuple(recorded_w)
+            for role, by_stamp in others.items():
+                found = by_stamp.get(stamp_ns)
+                if not found:
+                    continue
+                mine = STREAMS[role][1](frame, j)
+                for values in found:
+                    counts[role] += 1
+                    same = len(values) == len(mine)
+                    identical &= same and tuple(values) == mine
+                    worst = max(worst, *(abs(a - b) for a, b in zip(values, mine))) if same else math.inf
         now = int(stamps[-1])
-    return Comparison(compared, worst, identical, run.truncated)
+    return Comparison(compared, worst, identical, run.truncated, counts)
 
 
 def resimulate_and_report(path: str | Path) -> int:
-    """Print the check; exit code 0 when every recorded tip deflection is reproduced exactly."""
+    """Print the check; exit code 0 when every compared message is reproduced exactly."""
     try:
         result = resimulate(path)
     except (OSError, ValueError, RecordingFileError) as err:
         print(f"re-simulation failed: {err}", file=sys.stderr)
         return 2
     verdict = "bit-exact" if result.identical else "DIFFERENT"
-    print(f"re-simulated {path}: {result.compared} tip deflections compared, "
-          f"max |difference| = {result.max_difference:.3g} m ({verdict})"
+    also = ", ".join(f"{count} {BY_ROLE[role].name}" for role, count in result.others.items())
+    print(f"re-simulated {path}: {result.compared} tip deflections compared"
+          + (f" (and {also})" if also else "")
+          + f", max |difference| = {result.max_difference:.3g} ({verdict})"
           + (" [file truncated: compared what was readable]" if result.truncated else ""))
     return 0 if result.identical and result.compared > 0 else 1
 

@@ -75,6 +75,9 @@ def test_live_run_with_setpoints_parameter_changes_and_reset_is_bit_exact(ros, t
     result = resimulate(path)
     assert result.compared >= 100 and not result.truncated  # >= 650 steps: >= 130 tip deflections at 200 Hz
     assert result.identical, f"max difference {result.max_difference}"
+    # Every message of the other high-rate topics was compared too, through the input burst and the reset.
+    assert result.others == {role: len(messages) for role, messages in run.others.items()}
+    assert set(result.others) == {"position", "joints", "modes"} and min(result.others.values()) >= result.compared
 
 
 def test_resim_detects_a_different_model(tmp_path):

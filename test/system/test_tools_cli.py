@@ -351,11 +351,15 @@ def test_replay_input_resimulates_a_good_file_bit_for_bit_and_catches_a_changed_
     assert len(tips) == SIM_DURATION_S * 1000
     proc = run("sim", "--ros-args", "-p", f"replay.input:={recording}")
     assert proc.returncode == 0, proc.stderr
+    n = len(tips)
+    also = f"(and {n} tip/position, {n} joint_states, {n} modes)"
     assert proc.stdout.strip().splitlines()[-1] == (
-        f"re-simulated {recording}: {len(tips)} tip deflections compared, max |difference| = 0 m (bit-exact)")
-    # The check can fail: one recorded tip value moved by 1 µm is found, and by how much.
+        f"re-simulated {recording}: {n} tip deflections compared {also}, max |difference| = 0 (bit-exact)")
+    # The check can fail: one recorded tip value moved by 1 µm is found, and by how much; so is one
+    # joint effort moved by 1 mN.
     from geometry_msgs.msg import Vector3Stamped
     from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
 
     def nudge(topic, _type, k, data):
         if topic != "/tip/deflection" or k != 1234:
@@ -363,10 +367,18 @@ def test_replay_input_resimulates_a_good_file_bit_for_bit_and_catches_a_changed_
         msg = deserialize_message(data, Vector3Stamped)
         msg.vector.y += 1e-6
         return serialize_message(msg)
-    changed = rewrite(recording, tmp_path / "changed.mcap", nudge)
-    proc = run("sim", "--ros-args", "-p", f"replay.input:={changed}")
-    assert proc.returncode == 1, proc.stderr
-    assert f"{len(tips)} tip deflections compared, max |difference| = 1e-06 m (DIFFERENT)" in proc.stdout
+
+    def push(topic, _type, k, data):
+        if topic != "/joint_states" or k != 777:
+            return data
+        msg = deserialize_message(data, JointState)
+        msg.effort = [msg.effort[0] + 1e-3]
+        return serialize_message(msg)
+    for change, moved in ((nudge, "1e-06"), (push, "0.001")):
+        changed = rewrite(recording, tmp_path / f"changed_{change.__name__}.mcap", change)
+        proc = run("sim", "--ros-args", "-p", f"replay.input:={changed}")
+        assert proc.returncode == 1, proc.stderr
+        assert f"{n} tip deflections compared {also}, max |difference| = {moved} (DIFFERENT)" in proc.stdout
 
 
 def test_replay_fast_publishes_every_message_in_order(ros, recording):
