@@ -102,7 +102,9 @@ DIVERT_S = 1.0
 class SimNode(AheadSinks, FrameSinks, Node):
     """The FTRM simulator node. Build, then spin; ``done`` turns true when sim.duration is reached."""
 
-    def __init__(self, *, context=None, recorder_factory=None, **kwargs):
+    def __init__(self, *, context=None, recorder_factory=None, before_loop=None, **kwargs):
+        """``before_loop``, if given, is called once everything is built, just before the physics
+        thread starts (``sim`` quiets the garbage collector there: ``realtime.quiet_collector``)."""
         super().__init__(NODE_NAME, context=context, **kwargs)
         self.viz = self.recorder = self.outbox = None
         try:
@@ -113,6 +115,8 @@ class SimNode(AheadSinks, FrameSinks, Node):
         self._stop = threading.Event()
         self.loop_error: BaseException | None = None
         self._loop = threading.Thread(target=self._run_loop, name="ftrm-physics", daemon=True)
+        if before_loop is not None:
+            before_loop()
         self._loop.start()
 
     def _start(self, recorder_factory) -> None:
@@ -325,8 +329,8 @@ class SimNode(AheadSinks, FrameSinks, Node):
         self._record(self.topics["parameters"], event)
 
     def _banner(self) -> str:
-        c, m = self.engine.config, self.engine.modal
-        return (f"FTRM sim: {m.num_modes} modes ({c['model.forcing']} forcing), omega_1 = {m.omega[0]:.4f} rad/s, "
+        c, m = self.engine.config, self.engine.margins  # omega_1 under the constant axial load, if any
+        return (f"FTRM sim: {m.omega.size} modes ({c['model.forcing']} forcing), omega_1 = {m.omega[0]:.4f} rad/s, "
                 f"disturbance {c['disturbance.amplitude']:g} m at {c['disturbance.frequency']:g} rad/s, "
                 f"{c['motion.profile']}, dt = {c['sim.dt']:g} s, realtime_factor {c['sim.realtime_factor']:g}"
                 + (f", recording to {self.recorder.path}" if self.recorder else ""))
@@ -458,6 +462,7 @@ class SimNode(AheadSinks, FrameSinks, Node):
             references, self._queued_references = self._queued_references, []
             pause, self._queued_pause = self._queued_pause, None
             before_ns = self.now_ns
+            margins_version = eng.margins_version
             # Under the lock: a parameter callback checking a new value must see these either
             # still queued or already in the engine (its pending reset values), never neither.
             done = eng.apply_boundary(changes)
@@ -481,7 +486,7 @@ class SimNode(AheadSinks, FrameSinks, Node):
                 if "sim.realtime_factor" in changes or "sim.publish_rate" in changes:
                     self._anchor()
                     moved = True
-                if any(n.startswith(("disturbance.", "stability.")) for n in changes):
+                if self.engine.margins_version != margins_version:  # also a new axial load (motion.*)
                     self._publish_margins()
                 if any(n.startswith(("disturbance.", "stability.", "motion.")) for n in changes):
                     self._request_floquet()  # a constant acceleration along the arm moves the tongues

@@ -81,11 +81,14 @@ GC_THRESHOLD0 = 7000
 
 def quiet_collector(threshold0: int = GC_THRESHOLD0) -> None:
     """Make the cyclic garbage collector's pauses of the whole process (it holds the GIL, so every
-    thread waits) shorter and rarer, once start-up is over: ``gc.freeze()`` moves every object
-    alive now (modules, the node, its models) to a generation no collection walks, and the young
-    generation is collected every ``threshold0`` allocations instead of 700. Garbage cycles are
-    still collected. Measured in the node recording in real time (BENCHMARKS.md): a full
-    collection 50 ms -> 3 ms, young collections 5 -> 1.2 a second."""
+    thread waits) shorter and rarer, once start-up is over: the garbage of start-up is collected,
+    then ``gc.freeze()`` moves every object alive now (modules, the node, its models) to a
+    generation no collection walks, and the young generation is collected every ``threshold0``
+    allocations instead of 700. Garbage cycles made later are still collected. ``sim`` calls it
+    when the node is built, before its physics thread starts (``SimNode(before_loop=…)``), so the
+    one full collection does not hold up the loop. Measured in the node recording in real time
+    (BENCHMARKS.md): a full collection 50 ms -> 3 ms, young collections 5 -> 1.2 a second."""
+    gc.collect()
     gc.freeze()
     _, threshold1, threshold2 = gc.get_threshold()
     gc.set_threshold(int(threshold0), threshold1, threshold2)

@@ -44,6 +44,7 @@ from ftrm_ros.sim.planes import (
     make_stream,
     set_harmonics,
     transverse_input,
+    with_margins,
 )
 from ftrm_ros.sim.reference import Reference
 
@@ -150,15 +151,19 @@ class Engine:
             merged.update(live)
             config = validate(merged)
             old_profile = self.config["motion.profile"]
-            margins_load = self.geometry.axial_loaded and self._constant_axial(config, self.geometry) \
-                != self._constant_axial(self.config, self.geometry)  # the margins' axial load changes
-            if margins_load or any(n.startswith(("disturbance.", "stability.")) for n in live):
+            load = self._constant_axial(config, self.geometry)
+            new_load = self.geometry.axial_loaded and load != self._constant_axial(self.config, self.geometry)
+            if any(n.startswith(("disturbance.", "stability.")) for n in live):
                 # A new ε keeps the disturbance's phase εt + φ continuous (s does not jump; ṡ changes by
                 # γ(ε_new − ε_old) cos θ):
                 # the engine adds (ε_old − ε_new) t to φ. γ or φ themselves change at once.
                 self._phase_offset += (self.config["disturbance.frequency"] - config["disturbance.frequency"]) * self.time
                 self.config = config
                 self._rebuild_harmonics(config)
+            elif new_load:  # the margins' axial load only (a constant acceleration along the arm)
+                self.planes = [with_margins(p, config, load) for p in self.planes]
+                self._legacy()
+                self.margins_version += 1
             self.config = config
             if config["motion.profile"] != old_profile:
                 self._enter_profile(config["motion.profile"])

@@ -10,6 +10,7 @@ With an axial load both planes carry the geometric stiffness a_ax(t) Ĝ and take
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -81,16 +82,28 @@ def build_plane(config: dict[str, Any], geo: Geometry, plane: str, phase_offset:
     stepper = None
     if axial is None:
         stepper = ModalStepper(modal.omega, modal.zeta, modal.tip_participation, config["sim.dt"], harmonics)
+    return PlaneModel(name=plane, direction=direction, modal=modal, axial=axial, harmonics=harmonics,
+                      stepper=stepper, margins=_margins(config, modal, axial, harmonics, axial_load),
+                      inputs=tuple(geo.joints_along(direction)), gravity=geo.gravity_along(direction))
+
+
+def _margins(config: dict[str, Any], modal: ModalModel, axial: AxialModel | None, harmonics: tuple,
+             axial_load: float) -> ModeMargins:
+    """The plane's margins (``build_plane``): of its loaded modes under ``axial_load`` if it has
+    an axial model, the criterion is ``amplitude`` and the arm is not buckled there."""
     (gamma, eps, phi), = harmonics
     modes = modal
-    if axial is not None and config["stability.criterion"] == "amplitude" \
-            and axial.frequency_squared(axial_load)[0] > 0.0:
-        modes = axial.loaded_modes(axial_load)
-    plane_margins = margins(modes, ((abs(gamma), eps, phi),), config["stability.criterion"],
-                            config["stability.tolerance"])
-    return PlaneModel(name=plane, direction=direction, modal=modal, axial=axial, harmonics=harmonics,
-                      stepper=stepper, margins=plane_margins, inputs=tuple(geo.joints_along(direction)),
-                      gravity=geo.gravity_along(direction))
+    if axial is not None and config["stability.criterion"] == "amplitude":
+        try:
+            modes = axial.loaded_modes(axial_load)
+        except ParameterError:
+            pass  # at or past buckling: check_buckling refuses it
+    return margins(modes, ((abs(gamma), eps, phi),), config["stability.criterion"], config["stability.tolerance"])
+
+
+def with_margins(plane: PlaneModel, config: dict[str, Any], axial_load: float) -> PlaneModel:
+    """``plane`` with its margins under a new constant axial load (models, harmonics and stepper kept)."""
+    return dataclasses.replace(plane, margins=_margins(config, plane.modal, plane.axial, plane.harmonics, axial_load))
 
 
 def check_buckling(planes: list[PlaneModel], config: dict[str, Any], static_axial: float,

@@ -195,10 +195,12 @@ def _parameter_value(value: Any) -> Any:
 
 
 def natural_frequencies(params: dict[str, Any]) -> np.ndarray:
-    """ω_n [rad/s] of the beam and model of ``params`` (the sim's parameter names; others ignored)."""
-    from ftrm_ros.sim.factory import modal_model
+    """ω_n [rad/s] of the configuration ``params`` (the sim's parameter names; others ignored), as
+    its margins and ``/diagnostics`` take them: the thickness plane's modes, under the constant
+    axial load of an arm that carries one (docs/axial.md "Transverse margins under an axial load")."""
+    from ftrm_ros.sim.engine import Engine
     from ftrm_ros.sim.parameters import SPEC_BY_NAME
-    return modal_model({k: v for k, v in params.items() if k in SPEC_BY_NAME}).omega
+    return Engine({k: v for k, v in params.items() if k in SPEC_BY_NAME}).margins.omega
 
 
 def _applies(name: str) -> str:
@@ -456,7 +458,7 @@ def _omegas(params: dict[str, Any] | None, final: dict[str, Any] | None, diag_om
     if final is not None and all(k in final for k in _BEAM_KEYS[:5]):
         try:
             omega = natural_frequencies(final)
-            omega_source = "computed from the recorded parameters (build_modal_model)"
+            omega_source = "computed from the recorded parameters (the engine's margins)"
         except Exception as exc:  # noqa: BLE001 - odd parameters: fall back to diagnostics
             omega_source = f"parameters did not build a model ({exc})"
     initial_omega = None

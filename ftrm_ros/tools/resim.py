@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import bisect
 import math
+import struct
 import sys
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -116,10 +117,24 @@ def read_run(path: str | Path) -> RecordedRun:
 @dataclass(frozen=True)
 class Comparison:
     compared: int           # tip deflections compared
-    max_difference: float   # largest |difference| of any compared value (m, m/s, N, ...)
-    identical: bool         # every compared message of every topic equal to the bit
+    max_difference: float   # largest |difference| of any compared value, in the unit of ``worst_topic``
+    identical: bool         # every recorded message compared and equal to the bit
     truncated: bool
     others: dict = field(default_factory=dict)  # role -> messages compared (tip/position, joint_states, modes)
+    uncompared: int = 0     # recorded messages whose stamp is no simulated step (a different file)
+    worst_topic: str = ""   # the topic of max_difference
+
+
+def _same_bits(a: tuple, b: tuple) -> bool:
+    """Equal to the bit (−0.0 is not 0.0, a NaN equals the same NaN)."""
+    return len(a) == len(b) and struct.pack(f"<{len(a)}d", *a) == struct.pack(f"<{len(b)}d", *b)
+
+
+def _by_stamp(messages: list) -> dict:
+    out = defaultdict(list)
+    for stamp_ns, values in messages:
+        out[stamp_ns].append(values)
+    return out
 
 
 def resimulate(path: str | Path) -> Comparison:
@@ -131,18 +146,12 @@ def resimulate(path: str | Path) -> Comparison:
     dt_ns = int(round(engine.dt * 1e9))
     if not run.tip:
         return Comparison(0, 0.0, True, run.truncated)
-    end_ns = run.tip[-1][0]
-    recorded = defaultdict(list)
-    for stamp_ns, w in run.tip:
-        recorded[stamp_ns].append(w)
-    others = {}
-    for role, messages in run.others.items():
-        by_stamp = defaultdict(list)
-        for stamp_ns, values in messages:
-            by_stamp[stamp_ns].append(values)
-        others[role] = by_stamp
-    counts = dict.fromkeys(others, 0)
-    compared, worst, identical = 0, 0.0, True
+    roles = [role for role in STREAMS if role in run.others]  # in STREAMS order
+    recorded = {"deflection": _by_stamp(run.tip), **{role: _by_stamp(run.others[role]) for role in roles}}
+    rows = {"deflection": lambda f, j: tuple(f.deflection[j].tolist()), **{role: STREAMS[role][1] for role in roles}}
+    end_ns = max(max(by_stamp) for by_stamp in recorded.values())
+    counts = dict.fromkeys(recorded, 0)
+    worst, worst_role, identical = 0.0, "deflection", True
     now = 0
     events = sorted(set(run.changes) | run.resets | set(run.inputs))
     while now <= end_ns:
@@ -159,27 +168,28 @@ def resimulate(path: str | Path) -> Comparison:
         steps = max(1, -(-(min(upcoming, end_ns + dt_ns) - now) // dt_ns))
         frame = engine.advance(steps)
         stamps = offset_ns + frame.steps * dt_ns
-        for j, (stamp_ns, w) in enumerate(zip(stamps.tolist(), frame.deflection.tolist())):
-            for recorded_w in recorded.get(stamp_ns, ()):  # the whole tip deflection (x, y, z)
-                compared += 1
-                worst = max(worst, *(abs(a - b) for a, b in zip(w, recorded_w)))
-                identical &= tuple(w) == tuple(recorded_w)
-            for role, by_stamp in others.items():
+        for j, stamp_ns in enumerate(stamps.tolist()):
+            for role, by_stamp in recorded.items():
                 found = by_stamp.get(stamp_ns)
                 if not found:
                     continue
-                mine = STREAMS[role][1](frame, j)
+                mine = rows[role](frame, j)
                 for values in found:
                     counts[role] += 1
-                    same = len(values) == len(mine)
-                    identical &= same and tuple(values) == mine
-                    worst = max(worst, *(abs(a - b) for a, b in zip(values, mine))) if same else math.inf
+                    identical &= _same_bits(tuple(values), mine)
+                    difference = max((abs(a - b) for a, b in zip(values, mine)), default=0.0) \
+                        if len(values) == len(mine) else math.inf
+                    if difference > worst:
+                        worst, worst_role = difference, role
         now = int(stamps[-1])
-    return Comparison(compared, worst, identical, run.truncated, counts)
+    totals = {"deflection": len(run.tip), **{role: len(run.others[role]) for role in roles}}
+    uncompared = sum(totals[role] - counts[role] for role in totals)
+    return Comparison(counts.pop("deflection"), worst, identical and uncompared == 0, run.truncated, counts,
+                      uncompared, BY_ROLE[worst_role].name)
 
 
 def resimulate_and_report(path: str | Path) -> int:
-    """Print the check; exit code 0 when every compared message is reproduced exactly."""
+    """Print the check; exit code 0 when every recorded message is reproduced exactly."""
     try:
         result = resimulate(path)
     except (OSError, ValueError, RecordingFileError) as err:
@@ -187,9 +197,11 @@ def resimulate_and_report(path: str | Path) -> int:
         return 2
     verdict = "bit-exact" if result.identical else "DIFFERENT"
     also = ", ".join(f"{count} {BY_ROLE[role].name}" for role, count in result.others.items())
+    where = f" ({result.worst_topic})" if result.max_difference > 0 else ""
     print(f"re-simulated {path}: {result.compared} tip deflections compared"
           + (f" (and {also})" if also else "")
-          + f", max |difference| = {result.max_difference:.3g} ({verdict})"
+          + f", max |difference| = {result.max_difference:.3g}{where} ({verdict})"
+          + (f" [{result.uncompared} recorded messages at no simulated step]" if result.uncompared else "")
           + (" [file truncated: compared what was readable]" if result.truncated else ""))
     return 0 if result.identical and result.compared > 0 else 1
 

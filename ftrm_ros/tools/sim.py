@@ -31,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     node = None
     try:
         try:
-            node = SimNode()
+            node = SimNode(before_loop=realtime.quiet_collector)  # start-up over: shorter, rarer collector pauses
         except (ParameterError, InvalidParameterValueException, InvalidParameterTypeException) as err:
             print(f"ftrm_sim: bad parameter: {err}", file=sys.stderr)
             return 2
@@ -51,7 +51,6 @@ def main(argv: list[str] | None = None) -> int:
             executor = SingleThreadedExecutor()
         node.get_logger().info(f"spinning with the {type(executor).__name__}")
         executor.add_node(node)
-        realtime.quiet_collector()  # start-up is over: shorter, rarer collector pauses
         while rclpy.ok() and not node.done:
             executor.spin_once(timeout_sec=0.1)
         if node.loop_error is not None:

@@ -374,11 +374,22 @@ def test_replay_input_resimulates_a_good_file_bit_for_bit_and_catches_a_changed_
         msg = deserialize_message(data, JointState)
         msg.effort = [msg.effort[0] + 1e-3]
         return serialize_message(msg)
-    for change, moved in ((nudge, "1e-06"), (push, "0.001")):
+    def shift(topic, _type, k, data):  # a stamp 1 ns off the step grid: compared with nothing
+        if topic != "/tip/position" or k != 99:
+            return data
+        from geometry_msgs.msg import PointStamped
+        msg = deserialize_message(data, PointStamped)
+        msg.header.stamp.nanosec += 1
+        return serialize_message(msg)
+    for change, moved in ((nudge, "1e-06 (tip/deflection)"), (push, "0.001 (joint_states)")):
         changed = rewrite(recording, tmp_path / f"changed_{change.__name__}.mcap", change)
         proc = run("sim", "--ros-args", "-p", f"replay.input:={changed}")
         assert proc.returncode == 1, proc.stderr
         assert f"{n} tip deflections compared {also}, max |difference| = {moved} (DIFFERENT)" in proc.stdout
+    proc = run("sim", "--ros-args", "-p", f"replay.input:={rewrite(recording, tmp_path / 'shifted.mcap', shift)}")
+    assert proc.returncode == 1, proc.stderr
+    assert (f"{n} tip deflections compared (and {n - 1} tip/position, {n} joint_states, {n} modes), max |difference| "
+            "= 0 (DIFFERENT) [1 recorded messages at no simulated step]") in proc.stdout
 
 
 def test_replay_fast_publishes_every_message_in_order(ros, recording):

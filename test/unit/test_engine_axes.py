@@ -469,9 +469,9 @@ def test_the_margins_of_a_vertical_arm_are_about_its_loaded_modes(arm, omega_1):
 
 
 def test_a_live_acceleration_along_the_arm_moves_its_margins_with_the_load():
-    """Constant acceleration of the z joint pulls on the hanging arm (a_ax = g + a): the margins
-    are rebuilt at the new load (margins_version counts it) and their first frequency is the
-    loaded one there; a change that leaves the load as it was rebuilds nothing."""
+    """Constant acceleration of the z joint pulls on the hanging arm (a_ax = g + a, as the frames
+    carry it): the margins are rebuilt at the new load (margins_version counts it) and their first
+    frequency is the loaded one there; a change that leaves the load as it was rebuilds nothing."""
     config = {**HANGING, **SHAKEN_SIDEWAYS, "motion.profile": "constant_acceleration", "motion.axis": "+z",
               "motion.acceleration": 0.0}
     engine = Engine(config)
@@ -482,9 +482,14 @@ def test_a_live_acceleration_along_the_arm_moves_its_margins_with_the_load():
     assert engine.margins_version == version + 1
     moved = engine.planes[0].margins.omega[0]
     assert abs(moved - first) > 0.1
-    assert any(moved == pytest.approx(axial.frequencies(G + sign * 5.0)[0], rel=1e-12) for sign in (1, -1))
+    assert moved == pytest.approx(axial.frequencies(G + 5.0)[0], rel=1e-12)  # the carriage accelerating up pulls
+    assert np.all(engine.advance(3).axial == G + 5.0)  # the load the frames carry
+    streams = list(engine._streams)
+    engine.apply({"motion.acceleration": -2.0})  # the load only: the streams and their gains are kept
+    assert engine.margins_version == version + 2 and engine._streams == streams
+    assert engine.planes[0].margins.omega[0] == pytest.approx(axial.frequencies(G - 2.0)[0], rel=1e-12)
     engine.apply({"motion.velocity": 0.3})  # not the load
-    assert engine.margins_version == version + 1
+    assert engine.margins_version == version + 2
 
 
 # -- 11. compression past buckling during a move --------------------------------------------------

@@ -60,29 +60,33 @@ def test_wait_until_returns_early_when_stopped():
 
 QUIET_COLLECTOR_CHILD = """
 import gc, weakref
+gc.disable()                                  # no automatic collection before the call
 from ftrm_ros.ros import realtime
 class Node:
     pass
 kept = Node(); kept.me = kept                 # alive at start-up: frozen
+litter = Node(); litter.me = litter           # start-up's garbage: collected, not frozen
+gone = weakref.ref(litter)
+del litter
 realtime.quiet_collector(5000)
+gc.enable()
+assert gone() is None
 assert gc.get_freeze_count() > 1000, gc.get_freeze_count()
 assert gc.get_threshold()[0] == 5000
 cycle = Node(); cycle.me = cycle              # garbage after start-up, only the collector frees it
 dead = weakref.ref(cycle)
 del cycle
-gc.disable(); gc.enable()
 junk = [[] for _ in range(2000)]              # fewer allocations than the new threshold
 assert dead() is not None
 junk += [[] for _ in range(8000)]             # past it: collected without a gc.collect() call
 assert dead() is None
-assert kept.me is kept
 print("ok")
 """
 
 
 def test_quiet_collector_freezes_start_up_objects_and_still_collects_cycles():
-    """In a fresh interpreter (the collector is process-wide): what exists is frozen, the young
-    generation waits for ``threshold0`` allocations, and a garbage cycle made afterwards is still
-    freed by the automatic collection."""
+    """In a fresh interpreter (the collector is process-wide): start-up's garbage cycles are
+    collected, what is alive is frozen, the young generation waits for ``threshold0``
+    allocations, and a garbage cycle made afterwards is still freed by the automatic collection."""
     done = subprocess.run([sys.executable, "-c", QUIET_COLLECTOR_CHILD], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr

@@ -515,23 +515,34 @@ def file_messages(path: Path) -> list[tuple]:
                 for _s, channel, m in make_reader(stream, validate_crcs=True).iter_messages(log_time_order=False)]
 
 
-@pytest.mark.parametrize("block", [100, 20, 3])
-def test_write_rows_gives_the_same_file_as_single_writes(tmp_path, monkeypatch, block):
+@pytest.mark.parametrize("block, paired", [(100, False), (20, False), (3, False), (3, True), (20, True)])
+def test_write_rows_gives_the_same_file_as_single_writes(tmp_path, monkeypatch, block, paired):
     """The same messages, as one write() per message in tick order, or as blocks of ``block``
     ticks (one write_rows per topic, going back in time from topic to topic, plus single writes
     of the rarer topic, inside batch(); the short blocks put many batches of a channel in one
     chunk, which the writer joins): byte-identical files (wall clock frozen for publish_time;
-    only size-triggered writes, so the chunking does not depend on timing)."""
+    only size-triggered writes, so the chunking does not depend on timing). ``paired``: /clock and
+    /ftrm/modes log two ticks at one time, also across blocks, and everything goes in one chunk at close
+    (a size-triggered cut inside one log time depends on what was handed over by then): equal
+    log times within a channel keep their hand-over order, so a join of a channel's batches out
+    of order, or across a single write of it, would show."""
     monkeypatch.setattr(recording, "time", FixedWallClock(1_750_000_000_123_456_789))
     ticks = 600
     stamps, rows, rare = rows_mix(ticks)
-    options = dict(flush_period_s=3600.0, chunk_size_bytes=8 * 1024, custom_data={"case": "rows"})
+    times = {topic: stamps for topic in ROWS_TOPICS}
+    shared = ("/clock", "/ftrm/modes")  # one always as rows, one rows and single writes in turn
+    if paired:  # ticks 2m − 1 and 2m at one log time, so some pairs span two blocks
+        k = np.arange(ticks)
+        for topic in shared:
+            times[topic] = stamps - ((k % 2 == 0) & (k > 0)) * 1_000_000
+    chunk = 4 * 1024 * 1024 if paired else 8 * 1024
+    options = dict(flush_period_s=3600.0, chunk_size_bytes=chunk, custom_data={"case": "rows"})
     (tmp_path / "single").mkdir()
     (tmp_path / "rows").mkdir()
     with open_rows_recorder(tmp_path / "single" / "run.mcap", **options) as single:
         for tick in range(ticks):
-            for topic in ROWS_TOPICS:
-                assert single.write(topic, rows[topic][tick].tobytes(), int(stamps[tick]))
+            for topic in sorted(ROWS_TOPICS, key=lambda name: paired and name not in shared):  # never back
+                assert single.write(topic, rows[topic][tick].tobytes(), int(times[topic][tick]))
             if tick in rare:
                 assert single.write(RARE_TOPIC, rare[tick], int(stamps[tick]))
     with open_rows_recorder(tmp_path / "rows" / "run.mcap", **options) as blocks:
@@ -540,9 +551,9 @@ def test_write_rows_gives_the_same_file_as_single_writes(tmp_path, monkeypatch, 
                 for topic in ROWS_TOPICS:
                     if topic == "/clock" and (a // block) % 2:  # rows, then single writes, then rows
                         for tick in range(a, a + block):
-                            assert blocks.write(topic, rows[topic][tick].tobytes(), int(stamps[tick]))
+                            assert blocks.write(topic, rows[topic][tick].tobytes(), int(times[topic][tick]))
                         continue
-                    assert blocks.write_rows(topic, rows[topic][a:a + block], stamps[a:a + block]) == block
+                    assert blocks.write_rows(topic, rows[topic][a:a + block], times[topic][a:a + block]) == block
                 for tick in range(a, a + block):
                     if tick in rare:
                         assert blocks.write(RARE_TOPIC, rare[tick], int(stamps[tick]))
@@ -551,7 +562,7 @@ def test_write_rows_gives_the_same_file_as_single_writes(tmp_path, monkeypatch, 
         assert recorder.error is None and recorder.messages_dropped == 0
         assert recorder.messages_written == total and recorder.messages_out_of_order == 0
     found = validate_mcap(blocks.path.read_bytes())
-    assert len(found["chunks"]) > 10
+    assert len(found["chunks"]) > 10 or paired
     assert blocks.path.read_bytes() == single.path.read_bytes()
     messages = file_messages(blocks.path)
     assert [t for _, t, *_ in messages] == sorted(t for _, t, *_ in messages)
@@ -1055,3 +1066,30 @@ def test_full_disk_stops_recording_and_keeps_earlier_data(tmp_path):
     report = json.loads(result.stdout.strip().splitlines()[-1])
     assert str(inner) in report["error"]
     check_disk_full_result(result, copy, errno.ENOSPC)
+
+
+def test_staging_joins_only_consecutive_rows_batches_of_a_channel():
+    """What the writer hands to the encoder (``_Staging.batches``), per channel in hand-over order:
+    rows batches of one channel are joined until a single write of that channel, a batch of
+    other-sized rows or bytes comes between (other channels do not interrupt a join)."""
+    from ftrm_ros.bag.chunks import MessageBatch
+
+    def rows(channel, first, n, width=8):
+        data = np.full((n, width), first % 256, dtype=np.uint8)
+        t = np.arange(first, first + n, dtype=np.uint64)
+        return MessageBatch.trusted(channel, data, t, t, t.astype(np.uint32))
+
+    staging = recording._Staging()
+    staging.add_batch(rows(1, 0, 2))
+    staging.add_batch(rows(2, 0, 2))          # another channel: 1 keeps joining
+    staging.add_batch(rows(1, 2, 3))
+    staging.add_single(1, b"single", 5, 5, 5)  # ends channel 1's join
+    staging.add_batch(rows(1, 6, 1))
+    staging.add_batch(rows(1, 7, 2, width=4))  # other-sized rows: a new part
+    other = recording._Staging()              # a batch() group handed over later
+    other.add_batch(rows(1, 9, 1, width=4))
+    other.add_single(2, b"x", 10, 10, 10)
+    staging.extend(other)
+    parts = [(b.channel_id, b.log_time.tolist()) for b in staging.batches()]
+    assert parts == [(1, [0, 1, 2, 3, 4]), (2, [0, 1]), (1, [5]), (1, [6]), (1, [7, 8, 9]), (2, [10])]
+    assert staging.bytes == sum(b.record_bytes() for b in staging.batches())
