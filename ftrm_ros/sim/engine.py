@@ -78,7 +78,7 @@ class Engine:
         geo = geometry(config)
         load = self._constant_axial(config, geo)
         built = [build_plane(config, geo, plane, axial_load=load) for plane in geo.planes]
-        check_buckling(built, config, geo.static_axial, self._constant_axial(config, geo))
+        check_buckling(built, config, geo.static_axial, load)
         return geo, built
 
     @staticmethod
