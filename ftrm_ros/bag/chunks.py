@@ -73,6 +73,7 @@ from mcap.records import (
     SummaryOffset,
 )
 from mcap.writer import MCAP0_MAGIC
+from numpy.lib.stride_tricks import as_strided
 
 __all__ = [
     "COMPRESSION",
@@ -249,33 +250,17 @@ def _fill_header(records: np.ndarray, channel_id: int, lengths: np.ndarray | int
 
 
 def _place(out: np.ndarray, records: np.ndarray, offsets: np.ndarray) -> int:
-    """Copy ``records`` (n, r) uint8 into ``out`` at the ascending byte ``offsets``: one strided
-    copy per run of equally spaced offsets (a periodic mix of channels is one run per batch), or
-    one fancy-indexed copy when the runs are too short to pay. Returns the number of copies."""
+    """Copy ``records`` (n, r) uint8 into ``out`` at the byte ``offsets`` (ascending, the
+    records not overlapping): one fancy-indexed row assignment into a view of ``out`` whose row k
+    is the r bytes from byte k, i.e. one r-byte copy per record whatever the spacing (a periodic
+    mix of channels is irregular wherever a slower channel's record sits between two of this
+    one's). Returns the number of copies (1, or 0 for no records)."""
     n, r = records.shape
     if n == 0:
         return 0
-    if n == 1:
-        start = int(offsets[0])
-        out[start:start + r] = records[0]
-        return 1
-    steps = np.diff(offsets)
-    cuts = np.flatnonzero(steps[1:] != steps[:-1]) + 1    # offsets[cut] ends a run
-    if cuts.shape[0] > n // 8 + 16:                       # irregular: runs too short to pay
-        out[offsets[:, None] + np.arange(r)] = records
-        return 1
-    starts = np.concatenate(([0], cuts + 1))
-    ends = np.concatenate((cuts + 1, [n]))
-    copies = 0
-    for a, b in zip(starts.tolist(), ends.tolist()):
-        if a >= b:
-            continue
-        stride = int(offsets[a + 1] - offsets[a]) if b - a > 1 else r
-        view = np.ndarray((b - a, r), dtype=np.uint8, buffer=out, offset=int(offsets[a]),
-                          strides=(stride, 1))
-        view[...] = records[a:b]
-        copies += 1
-    return copies
+    windows = as_strided(out, shape=(out.shape[0] - r + 1, r), strides=(out.strides[0], out.strides[0]))
+    windows[offsets] = records
+    return 1
 
 
 def _place_batch(out: np.ndarray, batch: MessageBatch, offsets: np.ndarray,
@@ -349,8 +334,8 @@ class EncodedMessages:
     """What :func:`encode_chunks` made: ``chunks`` in file order, ``log_times`` of the messages
     in them in file (= log-time) order, ``rest``: the messages not put in a chunk (only with
     ``full_chunks_only``; the batches they came from, in the same order, subsets in their own
-    order), and ``copies``, the number of array copies made (a measure of how well the strided
-    placement worked)."""
+    order), and ``copies``, the number of array copies made (one per batch's fixed-size records,
+    two for a batch of messages of several sizes)."""
 
     chunks: list[EncodedChunk]
     log_times: np.ndarray

@@ -46,7 +46,8 @@ class AheadSinks:
 
     def _block_payload(self, block: Block, every: int) -> None:
         """Build a block's messages once: its stamps, the high-rate topics' CDR rows (the same
-        numpy encoders as a fast-mode block), and per row what goes out at its step."""
+        numpy encoders as a fast-mode block), the markers' and margins' rows, and per row what
+        goes out at its step (diagnostics are built at their turn: they report the loop's state)."""
         frame = block.frame
         now = self._time_offset_ns + frame.steps * self._dt_ns
         streams = [(pub, topic, idx.tolist(), idx, data) for pub, topic, idx, data in self._stream_rows(frame, now, every)]
@@ -54,9 +55,11 @@ class AheadSinks:
         for pub, _, idx_list, _, data in streams:
             for i, j in enumerate(idx_list):
                 sends[j].append((pub, data, i))
-        rare = [[] for _ in range(len(frame))]
-        for j, kind in self._rare_steps(now):
-            rare[j].append(kind)
+        rare = [[] for _ in range(len(frame))]  # row -> (kind, prepared CDR row or None), in order
+        due = self._rare_steps(now)
+        prepared = self._prepared(self._rare_rows(frame, due, now))
+        for j, kind in due:
+            rare[j].append((kind, prepared.get((j, kind))))
         block.payload = (now, streams, sends, rare)
 
     def _serve_rows(self, block: Block, lo: int, hi: int) -> None:
@@ -77,8 +80,8 @@ class AheadSinks:
                     i = bisect.bisect_left(idx_list, j)
                     if i < len(idx_list) and idx_list[i] == j:
                         viz.write(topic, data[i].tobytes(), max(int(now[j]), 1))
-                for kind in rare[j]:
-                    self._publish_rare(kind, block.frame, j, int(now[j]))
+                for kind, data in rare[j]:
+                    self._hand_out_rare(kind, block.frame, j, int(now[j]), data, record=True)
         finally:
             self._deferred = None
 

@@ -23,7 +23,6 @@ from ftrm_ros.bag import cdr
 from ftrm_ros.model.stability import is_large_deflection
 from ftrm_ros.ros import diagnostics
 from ftrm_ros.ros.floquet import statuses as floquet_statuses
-from ftrm_ros.ros.messages import multiarray
 from ftrm_ros.sim.frames import Frame
 
 MARKER_RATE_HZ = 30.0
@@ -62,22 +61,64 @@ class FrameSinks:
             if rec is not None:
                 for _, topic, idx, data in streams:
                     rec.write_rows(topic, data, np.maximum(now[idx], 1))
+            # Markers and margins are built for the whole block (CDR rows) and recorded as one
+            # batch each; diagnostics are built one by one, at their turn (they read the loop's state).
+            built = self._rare_rows(frame, rare, now)
+            if rec is not None:
+                for kind, (steps, data) in built.items():
+                    rec.write_rows(self.topics[kind], data, np.maximum(now[steps], 1))
+            prepared = self._prepared(built)
             if not entries:
                 for j, kind in rare:
-                    self._publish_rare(kind, frame, j, int(now[j]))
+                    self._hand_out_rare(kind, frame, j, int(now[j]), prepared.get((j, kind)), record=False)
                 return
             # The streams (DDS in table order, then Foxglove) before the rare ones at one step.
             events = [(int(j), k, i) for k, (_, _, idx, _) in enumerate(entries) for i, j in enumerate(idx.tolist())]
             events += [(j, len(entries) + rank, kind) for rank, (j, kind) in enumerate(rare)]
             for j, k, item in sorted(events):
                 if k >= len(entries):
-                    self._publish_rare(item, frame, j, int(now[j]))
+                    self._hand_out_rare(item, frame, j, int(now[j]), prepared.get((j, item)), record=False)
                     continue
                 pub, topic, _, data = entries[k]
                 if pub is not None:
                     self._send(pub, data[item].tobytes())
                 else:
                     viz.write(topic, data[item].tobytes(), max(int(now[j]), 1))
+
+    def _rare_rows(self, frame: Frame, rare: list[tuple[int, str]], now: np.ndarray) -> dict:
+        """kind -> (rows of ``frame``, CDR rows) of the markers and margins due in a block
+        (``rare``, from ``_rare_steps``): built at once, as the streams are."""
+        built = {}
+        for kind in ("marker", "margins"):
+            steps = np.array([j for j, k in rare if k == kind], dtype=np.int64)
+            if not steps.size:
+                continue
+            if kind == "marker":
+                eng = self.engine
+                data = self._marker.encode_rows(eng, eng.margins_version, now[steps], frame.carriage[steps],
+                                                [eta[steps] for eta in frame.plane_eta])
+            else:
+                data = self._margins_rows(steps.size)
+            built[kind] = (steps, data)
+        return built
+
+    @staticmethod
+    def _prepared(built: dict) -> dict:
+        """(row, kind) -> that message's CDR row, from ``_rare_rows``."""
+        return {(j, kind): data[i] for kind, (steps, data) in built.items() for i, j in enumerate(steps.tolist())}
+
+    def _hand_out_rare(self, kind: str, frame: Frame, j: int, now: int, data: np.ndarray | None,
+                       record: bool) -> None:
+        """Publish the marker or margins message due at row ``j`` from its prepared CDR row
+        ``data`` (and record it, if ``record``), or build, publish and record one there
+        (``_publish_rare``: diagnostics, which are never prepared)."""
+        if data is None:
+            self._publish_rare(kind, frame, j, now)
+            return
+        pub = self._rare_publisher(kind)
+        send = self._realtime or pub.get_subscription_count() > 0
+        if send or self.viz is not None or (record and self.recorder is not None):
+            self._publish(pub, self.topics[kind], data.tobytes(), now, send, record=record)
 
     def _takes(self, pub) -> bool:
         """Whether anyone takes ``pub``'s messages now: the recording, real-time publishing (every
@@ -242,13 +283,18 @@ class FrameSinks:
         marker = self._marker.encode(eng, eng.margins_version, now, carriage, plane_eta)
         self._publish(self.pub_marker, self.pub_marker.topic_name, marker, now, send)
 
-    def _publish_margins(self, at_ns: int | None = None, send: bool = True) -> None:
+    def _margins_rows(self, n: int) -> np.ndarray:
+        """``stability/margins`` as CDR rows, ``(n, size)`` uint8, all alike: the modes' margins
+        now (``engine.margins`` or, with two planes, each plane's in the labelled layout)."""
         dims = self._modes_dims()
         if dims is None:
-            msg = multiarray(self.engine.margins.margin, "mode")
-        else:
-            msg = multiarray(np.concatenate([p.margins.margin for p in self.engine.planes]), dims=dims)
-        self._publish(self.pub_margins, self.pub_margins.topic_name, msg, at_ns, send)
+            values = np.asarray(self.engine.margins.margin, dtype=float)
+            return cdr.float64_multiarray(np.broadcast_to(values, (n, values.size)), "mode")
+        values = np.concatenate([p.margins.margin for p in self.engine.planes])
+        return cdr.float64_multiarray_dims(np.broadcast_to(values, (n, values.size)), dims)
+
+    def _publish_margins(self, at_ns: int | None = None, send: bool = True) -> None:
+        self._publish(self.pub_margins, self.topics["margins"], self._margins_rows(1)[0].tobytes(), at_ns, send)
 
     def _lag_s(self) -> float:
         """How far the loop is behind its schedule now [s] (0 as fast as possible or paused)."""

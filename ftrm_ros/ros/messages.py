@@ -59,8 +59,9 @@ class BeamMarker:
 
     Built once per model (``version`` changes when the model does): the message, and its CDR bytes
     as a template in which the stamp and the points sit at fixed offsets (found by serialising
-    sentinel values once). ``encode`` patches those bytes (a few µs); ``message`` refills the
-    message object (~50 µs, and ~50 µs more to serialise it)."""
+    sentinel values once). ``encode_rows`` writes the stamps and points of a whole block's markers
+    into copies of those bytes (``encode``: one of them); ``message`` refills the message object,
+    which rclpy then has to serialise."""
 
     def __init__(self):
         self._version = None
@@ -93,10 +94,16 @@ class BeamMarker:
         marker.points = [Point(x=0.0, y=0.0, z=0.0) for _ in x]
         self._marker, self._version = marker, version
 
-    def _points(self, carriage, plane_eta) -> np.ndarray:
-        xyz = self._along + np.asarray(carriage, dtype=float)[None, :]
+    def _points(self, carriage: np.ndarray, plane_eta) -> np.ndarray:
+        """The points of N markers, (N, MARKER_POINTS, 3): ``carriage`` (N, 3), each plane's η (N, n).
+        Summed mode by mode in a fixed order, so a marker's points do not depend on N."""
+        xyz = self._along[None, :, :] + np.asarray(carriage, dtype=float)[:, None, :]
         for shape, direction, eta in zip(self._shapes, self._directions, plane_eta):
-            xyz[:, direction.index] += direction.sign * (shape.T @ eta)
+            eta = np.asarray(eta, dtype=float)
+            w = eta[:, :1] * shape[0]
+            for k in range(1, shape.shape[0]):
+                w += eta[:, k:k + 1] * shape[k]
+            xyz[:, :, direction.index] += direction.sign * w
         return xyz
 
     def message(self, engine, version, now_ns: int, carriage, plane_eta) -> Marker:
@@ -105,17 +112,30 @@ class BeamMarker:
             self._build(engine, version)
         marker = self._marker
         marker.header.stamp = stamp(now_ns)
-        for point, (px, py, pz) in zip(marker.points, self._points(carriage, plane_eta).tolist()):
+        points = self._points(np.asarray(carriage, dtype=float)[None, :], [np.asarray(e)[None, :] for e in plane_eta])
+        for point, (px, py, pz) in zip(marker.points, points[0].tolist()):
             point.x, point.y, point.z = px, py, pz
         return marker
 
     def encode(self, engine, version, now_ns: int, carriage, plane_eta) -> bytes:
         """The CDR bytes of ``message(...)`` (the same fields; padding bytes as rclpy left them)."""
+        return self.encode_rows(engine, version, np.array([now_ns], dtype=np.int64),
+                                np.asarray(carriage, dtype=float)[None, :],
+                                [np.asarray(e)[None, :] for e in plane_eta])[0].tobytes()
+
+    def encode_rows(self, engine, version, now_ns: np.ndarray, carriage: np.ndarray, plane_eta) -> np.ndarray:
+        """The CDR bytes of N markers at once, ``(N, size)`` uint8 (row i: ``encode`` of stamp
+        ``now_ns[i]`` [ns] >= 0, ``carriage[i]`` and each plane's ``eta[i]``): the template
+        repeated, the stamps and the points written as columns."""
         if self._version != version:
             self._build(engine, version)
-        buf = bytearray(self._template)
-        sec, nanosec = divmod(int(now_ns), 1_000_000_000)
-        buf[self._stamp_at:self._stamp_at + 8] = np.array([sec, nanosec], dtype="<u4").tobytes()
-        points = self._points(carriage, plane_eta).astype("<f8").tobytes()
-        buf[self._points_at:self._points_at + len(points)] = points
-        return bytes(buf)
+        now = np.asarray(now_ns, dtype=np.int64)
+        n = now.shape[0]
+        rows = np.empty((n, len(self._template)), dtype=np.uint8)
+        rows[:] = np.frombuffer(self._template, dtype=np.uint8)
+        stamps = np.empty((n, 2), dtype="<u4")
+        stamps[:, 0], stamps[:, 1] = np.divmod(now, 1_000_000_000)
+        rows[:, self._stamp_at:self._stamp_at + 8] = stamps.view(np.uint8)
+        points = self._points(carriage, plane_eta).astype("<f8").reshape(n, -1).view(np.uint8)
+        rows[:, self._points_at:self._points_at + points.shape[1]] = points
+        return rows

@@ -34,6 +34,7 @@ import json
 import math
 import threading
 import time
+import traceback
 from typing import Any
 
 from rcl_interfaces.msg import ParameterEvent, SetParametersResult
@@ -84,8 +85,9 @@ OVERRUN_S = 0.002
 #: Valid inputs kept between two step boundaries (a 10 kHz flood brings ~10 per 1 ms step).
 MAX_INPUTS_PER_STEP = 1000
 FAST_BUDGET_S = 0.02
-#: Simulated time of one block as fast as possible while no input can arrive.
-FAST_BLOCK_S = 1.0
+#: Simulated time of one block as fast as possible while no input can arrive (each block has a
+#: fixed cost; the length was chosen by measurement: BENCHMARKS.md).
+FAST_BLOCK_S = 4.0
 #: ... and at most this many mode-steps (5 modes: 20 000 steps), so memory and latency stay bounded.
 FAST_BLOCK_MODE_STEPS = 100_000
 #: Publishing goes to the outbox for ``DIVERT_S`` when the loop is more than ``LATE_S`` behind real
@@ -540,7 +542,7 @@ class SimNode(AheadSinks, FrameSinks, Node):
         except BaseException as exc:  # noqa: BLE001 - reported, then the node ends
             if self.context.ok() and not self._stop.is_set():
                 self.loop_error = exc
-                self.get_logger().error(f"physics loop stopped: {exc!r}")
+                self.get_logger().error(f"physics loop stopped: {exc!r}\n{traceback.format_exc().rstrip()}")
         finally:
             self.done = True
 

@@ -78,3 +78,46 @@ def test_served_rows_are_recorded_once_in_order_and_resimulate_bit_exact(ros, tm
     assert len(run.resets) == 1 and list(run.changes.values()) == [{"disturbance.frequency": 40.0}]
     result = resimulate(path)
     assert result.identical and result.compared == tip.size and not result.truncated, result
+    check_served_markers_and_margins(path)
+
+
+def check_served_markers_and_margins(path):
+    """The markers and margins served from prepared rows: each marker is the arm at the step it is
+    stamped with (its last point the recorded tip position of that step, its first the carriage:
+    the recorded joint position, to rounding: the mode shapes are ~1e-17, not 0, at the clamp), on the 30 Hz grid of the simulation clock; each margins message
+    is the model's margins for the disturbance frequency in force when it was logged."""
+    from geometry_msgs.msg import PointStamped
+    from mcap.reader import SeekingReader
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from visualization_msgs.msg import Marker
+
+    from ftrm_ros.sim.engine import Engine
+    tips, joints, markers, margins, change_ns = {}, {}, [], [], None
+    with open(path, "rb") as f:
+        for _, channel, message in SeekingReader(f).iter_messages():
+            topic = channel.topic
+            if topic == "/tip/position":
+                tips[message.log_time] = deserialize_message(message.data, PointStamped).point
+            elif topic == "/joint_states":
+                joints[message.log_time] = deserialize_message(message.data, JointState).position[0]
+            elif topic == "/beam/marker":
+                markers.append((message.log_time, deserialize_message(message.data, Marker)))
+            elif topic == "/stability/margins":
+                margins.append((message.log_time, list(deserialize_message(message.data, Float64MultiArray).data)))
+            elif topic == "/parameter_events" and change_ns is None and message.sequence > 1:
+                change_ns = message.log_time
+    assert len(markers) >= 20 and change_ns is not None
+    for log_time, marker in markers:
+        stamp = marker.header.stamp.sec * 1_000_000_000 + marker.header.stamp.nanosec
+        assert stamp == log_time and stamp in tips
+        k = stamp // 33_333_333  # the first step at or after a multiple of 1/30 s
+        assert stamp == -(-k * 33_333_333 // 1_000_000) * 1_000_000
+        tip, first = tips[stamp], marker.points[0]
+        assert (marker.points[-1].x, marker.points[-1].y, marker.points[-1].z) == (tip.x, tip.y, tip.z)
+        assert np.allclose((first.x, first.y, first.z), (0.0, joints[stamp], 0.0), rtol=0, atol=1e-15)
+    before, after = Engine({}).margins.margin.tolist(), Engine({"disturbance.frequency": 40.0}).margins.margin.tolist()
+    assert before != after
+    assert all(values == (before if log_time < change_ns else after) for log_time, values in margins)
+    assert any(t < change_ns for t, _ in margins) and any(t > change_ns for t, _ in margins)

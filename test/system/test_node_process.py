@@ -102,6 +102,40 @@ def test_runs_for_duration_records_and_exits_zero(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "simulated 1.000 s" in proc.stdout and "peak |w(L)|" in proc.stdout
     assert check_complete_recording(out, proc.stdout) == 1000
+    check_markers_and_margins(out, 1000)
+
+
+def check_markers_and_margins(path: Path, steps: int) -> None:
+    """The markers and margins recorded as fast as possible (built a block at a time) against the
+    engine run alone: each marker the clamp-to-tip line of the step it is stamped with
+    (carriage + x e_a + sum_n phi_n(x)/phi_n(L) eta_n along the bending direction), each margins
+    message the model's margins."""
+    import numpy as np
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import Float64MultiArray
+    from visualization_msgs.msg import Marker
+
+    from ftrm_ros.sim.engine import Engine
+    engine = Engine({})
+    frame = engine.advance(steps)
+    plane = engine.planes[0]
+    x = np.linspace(0.0, engine.modal.beam.length, 21)
+    markers, margins = [], []
+    with open(path, "rb") as f:
+        for _, channel, message in SeekingReader(f).iter_messages(topics=["/beam/marker", "/stability/margins"]):
+            if channel.topic == "/beam/marker":
+                markers.append(deserialize_message(message.data, Marker))
+            else:
+                margins.append(deserialize_message(message.data, Float64MultiArray))
+    assert len(markers) == steps * DT_NS // 33_333_333 and len(margins) == 1 + steps * DT_NS // 100_000_000
+    for marker in markers:
+        k = (marker.header.stamp.sec * 1_000_000_000 + marker.header.stamp.nanosec) // DT_NS - 1  # frame row
+        expected = x[:, None] * engine.geometry.axis.vector + frame.carriage[k]
+        expected[:, plane.direction.index] += plane.direction.sign * (frame.eta[k] @ plane.modal.shape_ratio(x))
+        got = np.array([[p.x, p.y, p.z] for p in marker.points])
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-15)
+    for msg in margins:
+        assert list(msg.data) == engine.margins.margin.tolist() and msg.layout.dim[0].label == "mode"
 
 
 def _drain(stream, sink):

@@ -621,3 +621,24 @@ def test_pause_is_called_between_pieces_and_changes_nothing():
     plain = encode_chunks(batches, chunk_size=3000)
     assert len(calls) == len(batches) + len(plain.chunks)
     assert [c.data for c in paused.chunks] == [c.data for c in plain.chunks]
+
+
+@pytest.mark.parametrize("spacing", ["regular", "periodic mix", "random"])
+def test_place_puts_each_record_at_its_offset_and_nothing_else(spacing):
+    """``_place`` (one row copy per record through overlapping windows of the output) against a
+    plain loop: every record at its offset, every other byte untouched."""
+    from ftrm_ros.bag.chunks import _place
+    rng = np.random.default_rng(7)
+    n, r = 500, 37
+    gaps = {"regular": np.full(n, 3 * r),
+            "periodic mix": np.where(np.arange(n) % 10 == 0, 2 * r + 11, 2 * r),  # a slower channel every 10th
+            "random": r + rng.integers(0, 50, n)}[spacing]
+    offsets = np.concatenate(([5], 5 + np.cumsum(gaps)[:-1])).astype(np.int64)
+    out = np.full(int(offsets[-1]) + r + 9, 0xA5, dtype=np.uint8)
+    records = rng.integers(0, 256, (n, r), dtype=np.uint8)
+    expected = out.copy()
+    for offset, record in zip(offsets.tolist(), records):
+        expected[offset:offset + r] = record
+    assert _place(out, records, offsets) == 1
+    np.testing.assert_array_equal(out, expected)
+    assert _place(out, records[:0], offsets[:0]) == 0

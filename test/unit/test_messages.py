@@ -27,3 +27,21 @@ def test_encoded_marker_is_the_serialised_message(config):
     # The tip point is the published tip position (carriage + L e_a + deflection), to rounding.
     tip = got.points[-1]
     assert np.allclose([tip.x, tip.y, tip.z], frame.tip_position[320], rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("config", [{}, GANTRY])
+def test_a_block_of_markers_is_each_marker_alone(config):
+    """``encode_rows`` (a block's markers at once, as the node records them) gives, row by row,
+    the bytes of ``encode`` of that marker alone, and those decode to the rclpy message."""
+    engine = Engine(config)
+    frame = engine.advance(200)
+    steps = np.array([0, 33, 66, 100, 133, 166, 199])
+    now = (steps + 1) * 1_000_000 + 7
+    rows = BeamMarker().encode_rows(engine, 1, now, frame.carriage[steps], [e[steps] for e in frame.plane_eta])
+    built, alone = BeamMarker(), BeamMarker()
+    assert rows.dtype == np.uint8 and rows.shape[0] == steps.size
+    for i, j in enumerate(steps):
+        carriage, eta = frame.carriage[j], [e[j] for e in frame.plane_eta]
+        assert rows[i].tobytes() == alone.encode(engine, 1, int(now[i]), carriage, eta)
+        expected = deserialize_message(serialize_message(built.message(engine, 1, int(now[i]), carriage, eta)), Marker)
+        assert deserialize_message(rows[i].tobytes(), Marker) == expected
