@@ -48,13 +48,12 @@ carry. Measured for the paper beam, 5 modes (``test/unit/test_axial_stream.py``)
 **Block independence to the bit.** A run cut into any blocks gives the same bits as in one block:
 the inputs of step k are element-wise numpy operations (θ_jk = ε_j·(k·dt) + φ_j on the float k,
 then numpy's sin/cos, which are the same function of each element whatever the array length),
-and every step is the same fixed-size BLAS matrix–vector product (rows of a 64-byte-aligned work
-array, so each product also sees the same alignment) followed by two element-wise operations. No
-call whose size depends on the block length N touches the recurrence.
+and every step is the same compiled loop (``recurrence.recur``: each sum in one fixed order, no
+fused multiply–add), so its bits depend neither on N nor on the machine's BLAS. No call whose
+size depends on the block length N touches the recurrence.
 
-Cost (5 modes, 2-core AMD EPYC shared with other work, best of 5 runs): 1.9–2.5 µs a step over a
-20 000-step block with 0–3 harmonics; a one-step call costs 7–10 µs without harmonics and
-11–15 µs with (argument checks, the vectorised sin/cos).
+Cost: the recurrence is compiled (numba) because, as three numpy calls a step, its call overhead
+was most of an axially loaded run as fast as possible; figures in BENCHMARKS.md.
 """
 from __future__ import annotations
 
@@ -65,24 +64,12 @@ from scipy.linalg import expm
 
 from .axial import AxialModel
 from .errors import ParameterError, check_real
+from .recurrence import recur, warm_up
 
 Harmonic = tuple[float, float, float]  # (γ [m], ε [rad/s], φ [rad]): stage displacement γ sin(εt + φ)
 
-_ALIGN = 64  # bytes: the work rows start on the same alignment in every block
 #: Blocks of up to this many steps reuse one work array kept by the stream (no allocation a call).
 KEPT_WORK_ROWS = 4096
-
-
-def _aligned(rows: int, width: int, pad: bool = True) -> np.ndarray:
-    """An uninitialised (rows, width) float64 array starting on a 64-byte boundary.
-
-    ``pad``: every row starts on one too (the rows padded to a multiple of 8 values; a view of the
-    padded array), else C-contiguous.
-    """
-    stride = -(-width // 8) * 8 if pad else width
-    flat = np.empty(rows * stride + _ALIGN // 8)
-    offset = (-flat.ctypes.data % _ALIGN) // 8
-    return flat[offset:offset + rows * stride].reshape(rows, stride)[:, :width]
 
 
 def _check_harmonics(harmonics) -> tuple[Harmonic, ...]:
@@ -153,9 +140,8 @@ class AxialStream:
         self.dt = check_real("dt", dt, low=1e-7, high=0.1, unit="s")
         self.static_axial = check_real("static_axial", static_axial, low=-1e6, high=1e6, unit="m/s^2")
         n = axial.num_modes
+        warm_up()  # the compiled recurrence ready before any step (a real-time loop's first one)
         self._x = np.zeros(2 * n)  # (η, η̇)
-        self._v = _aligned(1, 4 * n)[0]
-        self._tmp = np.empty(2 * n)
         self._work = None  # kept (rows, 2n + w) work array of ``advance``, made by ``set_harmonics``
         self.set_harmonics(harmonics)
         if state is not None:
@@ -191,10 +177,10 @@ class AxialStream:
         self._frequencies = np.array([h[1] for h in self.harmonics])
         self._phases = np.array([h[2] for h in self.harmonics])
         self._matrix = self._step_matrix()
-        self._work = _aligned(2, self._matrix.shape[1])
+        self._work = np.empty((2, self._matrix.shape[1]))
 
     def _step_matrix(self) -> np.ndarray:
-        """[[P, R0], [Q, R1]] (4n, 2n + w) in x = (η, η̇) (module docstring), 64-byte aligned."""
+        """[[P, R0], [Q, R1]] (4n, 2n + w) in x = (η, η̇) (module docstring)."""
         axial, n, jn = self.axial, self.num_modes, len(self.harmonics)
         om, zeta, p = axial.modal.omega, axial.modal.zeta, axial.modal.tip_participation
         g_hat = axial.geometric_tip
@@ -219,7 +205,7 @@ class AxialStream:
             blocks[i] = blocks[i] * (scale[:, None] / scale[None, :])
         for i in (1, 3):
             blocks[i] = blocks[i] * scale[:, None]
-        matrix = _aligned(2 * m, m + w, pad=False)
+        matrix = np.empty((2 * m, m + w))
         matrix[:m, :m], matrix[:m, m:], matrix[m:, :m], matrix[m:, m:] = blocks
         return matrix
 
@@ -248,35 +234,22 @@ class AxialStream:
         if count == 0:
             return np.empty((0, n)), np.empty((0, n))
         matrix = self._matrix
-        work = self._work  # row k: (x_k, w_k); every row starts 64-byte aligned
+        work = self._work  # row k: (x_k, w_k)
         if work.shape[0] < count + 1:
-            work = _aligned(count + 1, matrix.shape[1])
+            work = np.empty((count + 1, matrix.shape[1]))
             if count + 1 <= KEPT_WORK_ROWS:
                 self._work = work
         work = work[:count + 1]
         self._inputs(int(first_step), acc, work[:count, m:])
         work[0, :m] = self._x
-        _recur(matrix, work, kick, self._v, self._tmp)
+        recur(matrix, work, kick)
         self._x[:] = work[count, :m]
         return work[1:, :n].copy(), work[1:, n:m].copy()
 
 
-def _recur(matrix: np.ndarray, work: np.ndarray, kick: np.ndarray, v: np.ndarray, tmp: np.ndarray) -> None:
-    """x_{k+1} = top + κ_k·bottom with (top; bottom) = matrix @ (x_k, w_k): row k of ``work`` holds
-    (x_k, w_k) and gets x_{k+1} in row k + 1 (one fixed-size product a step, whatever the block)."""
-    size = tmp.size
-    top, bottom = v[:size], v[size:]
-    dot, multiply, add = np.dot, np.multiply, np.add
-    for row, kappa, nxt in zip(work[:kick.size], kick.tolist(), work[1:, :size]):
-        dot(matrix, row, out=v)
-        multiply(bottom, kappa, out=tmp)
-        add(top, tmp, out=nxt)
-
-
 class AxialStreams:
     """Several ``AxialStream`` (the bending planes of one arm, under the same axial load) advanced
-    together: one block-diagonal matrix–vector product a step instead of one per plane (the
-    per-step cost is numpy's call overhead, not arithmetic). Each plane keeps its own stream: its
+    together: one block-diagonal matrix–vector product a step instead of one per plane. Each plane keeps its own stream: its
     state, harmonics and gains; this class only fuses their step. The result is block-independent
     as ``AxialStream.advance`` is (one fixed-size product a step), and within rounding (~1e-16 of
     the peak) of the planes stepped one by one: the fused product also adds the other planes'
@@ -290,8 +263,7 @@ class AxialStreams:
     def _build(self) -> None:
         sizes = [(2 * s.num_modes, s._matrix.shape[1] - 2 * s.num_modes) for s in self.streams]
         xs, ws = sum(m for m, _ in sizes), sum(w for _, w in sizes)
-        matrix = _aligned(2 * xs, xs + ws, pad=False)
-        matrix[:] = 0.0
+        matrix = np.zeros((2 * xs, xs + ws))
         xo, wo = 0, xs
         for s, (m, w) in zip(self.streams, sizes):
             top, bottom = s._matrix[:m], s._matrix[m:]
@@ -300,9 +272,7 @@ class AxialStreams:
             xo, wo = xo + m, wo + w
         self._matrix, self._sizes, self._xs = matrix, sizes, xs
         self._sources = [s._matrix for s in self.streams]
-        self._v = _aligned(1, 2 * xs)[0]
-        self._tmp = np.empty(xs)
-        self._work = _aligned(2, matrix.shape[1])  # rows (x_k, w_k), kept for blocks up to KEPT_WORK_ROWS
+        self._work = np.empty((2, matrix.shape[1]))  # rows (x_k, w_k), kept for blocks up to KEPT_WORK_ROWS
 
     def advance(self, first_step: int, accs: list, kick: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """``AxialStream.advance`` of every plane at once: ``accs`` one u series per plane, one
@@ -317,7 +287,7 @@ class AxialStreams:
         if count == 0:
             return [(np.empty((0, s.num_modes)), np.empty((0, s.num_modes))) for s in self.streams]
         if self._work.shape[0] < count + 1:
-            work = _aligned(count + 1, self._matrix.shape[1])
+            work = np.empty((count + 1, self._matrix.shape[1]))
             if count + 1 <= KEPT_WORK_ROWS:
                 self._work = work
         work = self._work[:count + 1] if self._work.shape[0] >= count + 1 else work[:count + 1]
@@ -326,7 +296,7 @@ class AxialStreams:
             s._inputs(int(first_step), acc, work[:count, wo:wo + w])
             work[0, xo:xo + m] = s._x
             xo, wo = xo + m, wo + w
-        _recur(self._matrix, work, kick, self._v, self._tmp)
+        recur(self._matrix, work, kick)
         out, xo = [], 0
         for s, (m, _) in zip(self.streams, self._sizes):
             n = s.num_modes
