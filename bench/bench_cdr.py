@@ -24,8 +24,8 @@ CRCs, message indexes, a summary, a Metadata record; messages in log-time order)
   (zstd on the calling thread: ``compression_threads=0``);
 - ``bulk``: :func:`write_bulk_mcap` below, i.e. :class:`ftrm_ros.bag.chunks.BulkWriter` (what
   ``ftrm_ros.bag.writer.McapRecorder`` writes with): the Message records of all streams built
-  with numpy straight from the encoders' rows and interleaved into log-time order with strided
-  copies, cut into chunks, each compressed (zstandard, level 3 as mcap's writer), its CRC taken
+  with numpy straight from the encoders' rows and interleaved into log-time order (one row copy
+  a record), cut into chunks, each compressed (zstandard, level 3 as mcap's writer), its CRC taken
   and its MessageIndex records built with numpy; Header, Schema, Channel, Chunk, Metadata,
   DataEnd, ChunkIndex, MetadataIndex, Statistics, SummaryOffset and Footer records are written by
   ``mcap.records``' own classes through ``mcap.data_stream.RecordBuilder``.
@@ -264,7 +264,7 @@ def write_bulk_mcap(path: Path, streams: list[Stream], *, chunk_size: int = CHUN
     """(c) The whole file from numpy with :class:`ftrm_ros.bag.chunks.BulkWriter`: one
     :class:`~ftrm_ros.bag.chunks.MessageBatch` per stream, merged into log-time order, chunked,
     zstd-compressed, with message indexes, chunk indexes, statistics and summary offsets.
-    Returns a few counts (chunks, strided copies)."""
+    Returns a few counts (chunks, array copies)."""
     with open(path, "wb") as f:
         writer = chunks.BulkWriter(f, chunk_size=chunk_size)
         writer.start(profile=PROFILE, library=LIBRARY)
@@ -476,7 +476,7 @@ def check_irregular(folder: Path) -> list[str]:
     with open(bulk, "rb") as f:
         if _file_digest(NonSeekingReader(f, validate_crcs=True).iter_messages(log_time_order=False)) != digests[1]:
             problems.append("irregular mix: NonSeekingReader reads the bulk file differently")
-    print(f"  irregular mix: {digests[0][0]} messages in {info['chunks']} chunks, {info['copies']} strided copies: "
+    print(f"  irregular mix: {digests[0][0]} messages in {info['chunks']} chunks, {info['copies']} array copies: "
           f"{'same as mcap.writer' if not problems else 'DIFFERENT'}")
     return problems
 
@@ -569,7 +569,7 @@ def main(argv=None) -> int:
         print(f"  {label:38s} {med:7.3f} s  {n_messages / med:12,.0f} msg/s  {sim_s / med:7.1f}x real time  "
               f"x{ratio:6.1f} vs today")
     print("  file sizes: " + ", ".join(f"{k} {v / 1e6:.2f} MB" for k, v in sizes.items())
-          + f"; bulk: {info['chunks']} chunks, {info['copies']} strided copies")
+          + f"; bulk: {info['chunks']} chunks, {info['copies']} array copies")
 
     if not args.check:
         return 0

@@ -249,11 +249,11 @@ class AxialStream:
 
 class AxialStreams:
     """Several ``AxialStream`` (the bending planes of one arm, under the same axial load) advanced
-    together: one block-diagonal matrix–vector product a step instead of one per plane. Each plane keeps its own stream: its
-    state, harmonics and gains; this class only fuses their step. The result is block-independent
-    as ``AxialStream.advance`` is (one fixed-size product a step), and within rounding (~1e-16 of
-    the peak) of the planes stepped one by one: the fused product also adds the other planes'
-    zero entries."""
+    together: one block-diagonal matrix–vector product a step instead of one per plane. Each
+    plane keeps its own stream: its state, harmonics and gains; this class only fuses their step.
+    The result is block-independent as ``AxialStream.advance`` is (one fixed-size product a step)
+    and the same numbers as the planes stepped one by one: the fused product's extra terms are
+    exact zeros, added in order."""
 
     def __init__(self, streams: list[AxialStream]):
         self.streams = list(streams)

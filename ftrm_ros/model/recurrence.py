@@ -6,9 +6,8 @@ Each step of an axially loaded plane (or of the planes fused, ``AxialStreams``) 
     (top; bottom) = M (x_k, w_k),    x_{k+1} = top + κ_k · bottom
 
 (``axial_stream``'s module docstring: M = [[P, R0], [Q, R1]]). The steps depend on each other,
-so numpy can only run it as three calls a step, whose call overhead (~2–5 µs a step here) was
-85 % of the gantry's run as fast as possible (BENCHMARKS.md); compiled, a step of the gantry's
-two fused planes (40 × 27) costs ~0.5 µs.
+so numpy can only run it as three calls a step, whose call overhead was most of the gantry's run
+as fast as possible; compiled, a step costs a fraction of one such call (BENCHMARKS.md).
 
 Every sum is taken in one fixed order (columns left to right, no reassociation, no fused
 multiply–add: numba's defaults without ``fastmath``), so the bits depend neither on the block
@@ -21,29 +20,34 @@ import numpy as np
 _kernel = None
 
 
+def _loop(matrix, work, kick):  # pragma: no cover - run compiled; its bits are tested through ``recur``
+    size = matrix.shape[0] // 2
+    cols = matrix.shape[1]
+    for k in range(kick.shape[0]):
+        kappa = kick[k]
+        for i in range(size):
+            top = 0.0
+            bottom = 0.0
+            for j in range(cols):
+                x = work[k, j]
+                top += matrix[i, j] * x
+                bottom += matrix[size + i, j] * x
+            work[k + 1, i] = top + bottom * kappa
+
+
 def _compile():
     """The compiled kernel (numba is imported, and the kernel compiled or loaded from its cache,
-    on the first call: ~1 s once, so that a model without an axial load never pays it)."""
+    on the first call: ~1 s once, so that a model without an axial load never pays it). Where
+    numba finds no writable cache directory (neither beside this file nor in the user's cache),
+    it is compiled without a cache."""
     global _kernel
     if _kernel is None:
         import numba
-
-        @numba.njit(cache=True, nogil=True)
-        def recur(matrix, work, kick):  # pragma: no cover - compiled; tested through ``recur``
-            size = matrix.shape[0] // 2
-            cols = matrix.shape[1]
-            for k in range(kick.shape[0]):
-                kappa = kick[k]
-                for i in range(size):
-                    top = 0.0
-                    bottom = 0.0
-                    for j in range(cols):
-                        x = work[k, j]
-                        top += matrix[i, j] * x
-                        bottom += matrix[size + i, j] * x
-                    work[k + 1, i] = top + bottom * kappa
-
-        _kernel = recur
+        try:
+            kernel = numba.njit(cache=True, nogil=True)(_loop)
+        except RuntimeError:  # "cannot cache function ...: no locator available"
+            kernel = numba.njit(cache=False, nogil=True)(_loop)
+        _kernel = kernel
     return _kernel
 
 

@@ -6,7 +6,8 @@
 (``ftrm_ros.bag.cdr``; one-row blocks, the real-time case, packed with ``struct``) handed as one
 batch to the recorder and, message by message in step order, to the DDS publishers (directly, or
 through the :class:`ftrm_ros.ros.outbox.Outbox` while the middleware stalls) and to a Foxglove
-client watching the topic; the marker, margins and diagnostics are built at their own steps.
+client watching the topic; markers and margins become CDR rows for the block too (one batch per
+topic for the recorder), and each diagnostics message is built when it goes out.
 It is a mixin of the node (it reads the node's engine, publishers, recorder and counters), kept
 in its own file so that the node file holds set-up, callbacks and the loop only.
 """
@@ -41,8 +42,8 @@ class FrameSinks:
         The high-rate topics (every ``every`` steps; ``/clock`` at ``sim.clock_rate``) become CDR
         rows for the whole block at once (``ftrm_ros.bag.cdr``) and go to the recorder as one batch,
         which writes them in log-time order, and message by message in step order to the DDS
-        publishers and to a Foxglove client watching the topic; markers, margins and diagnostics
-        are built at their own steps. As fast as possible, nothing is published on a topic that no subscriber matches
+        publishers and to a Foxglove client watching the topic; markers and margins likewise (their
+        rows built for the block), diagnostics built one by one at their turn. As fast as possible, nothing is published on a topic that no subscriber matches
         (a latched margins message is republished only when it changes).
         """
         now = self._time_offset_ns + frame.steps * self._dt_ns
@@ -110,14 +111,14 @@ class FrameSinks:
     def _hand_out_rare(self, kind: str, frame: Frame, j: int, now: int, data: np.ndarray | None,
                        record: bool) -> None:
         """Publish the marker or margins message due at row ``j`` from its prepared CDR row
-        ``data`` (and record it, if ``record``), or build, publish and record one there
-        (``_publish_rare``: diagnostics, which are never prepared)."""
-        if data is None:
-            self._publish_rare(kind, frame, j, now)
-            return
+        ``data`` (and record it, if ``record``), or build, publish and record the diagnostics
+        due there (never prepared: they report the loop's state when they go out, and the
+        engine's counters as of row ``j``)."""
         pub = self._rare_publisher(kind)
         send = self._realtime or pub.get_subscription_count() > 0
-        if send or self.viz is not None or (record and self.recorder is not None):
+        if data is None:
+            self._publish_diagnostics(now, float(frame.tip[j]), send, row=(frame, j))
+        elif send or self.viz is not None or (record and self.recorder is not None):
             self._publish(pub, self.topics[kind], data.tobytes(), now, send, record=record)
 
     def _takes(self, pub) -> bool:
@@ -148,19 +149,6 @@ class FrameSinks:
         while rec.messages_queued + count > room and not self._stop.is_set() and rec.error is None \
                 and not rec.closed:
             self._stop.wait(0.001)
-
-    def _publish_rare(self, kind: str, frame: Frame, j: int, now: int) -> None:
-        """Build and hand out one marker, margins or diagnostics message due at row ``j`` (taken:
-        ``_rare_steps``; as fast as possible with nobody listening the latched margins still stay
-        current: they are published whenever they change, ``_apply_boundary``)."""
-        pub = self._rare_publisher(kind)
-        send = self._realtime or pub.get_subscription_count() > 0
-        if kind == "marker":
-            self._publish_marker(now, frame.carriage[j], [eta[j] for eta in frame.plane_eta], send)
-        elif kind == "margins":
-            self._publish_margins(now, send)
-        else:
-            self._publish_diagnostics(now, float(frame.tip[j]), send)
 
     # -- publishing -----------------------------------------------------------------------------
     def _publish(self, pub, topic: str, msg, at_ns: int | None = None, send: bool = True,
@@ -278,11 +266,6 @@ class FrameSinks:
                                     frame.joint_velocity[r].tolist(), frame.joint_effort[r].tolist()),
                 cdr.float64_multiarray_row(eta, "mode") if dims is None else cdr.float64_multiarray_dims_row(eta, dims))
 
-    def _publish_marker(self, now: int, carriage: np.ndarray, plane_eta: list, send: bool = True) -> None:
-        eng = self.engine
-        marker = self._marker.encode(eng, eng.margins_version, now, carriage, plane_eta)
-        self._publish(self.pub_marker, self.pub_marker.topic_name, marker, now, send)
-
     def _margins_rows(self, n: int) -> np.ndarray:
         """``stability/margins`` as CDR rows, ``(n, size)`` uint8, all alike: the modes' margins
         now (``engine.margins`` or, with two planes, each plane's in the labelled layout)."""
@@ -304,16 +287,23 @@ class FrameSinks:
         due = self._anchor_wall + (self.step_index - self._anchor_step) * self.engine.dt / rtf
         return max(0.0, time.monotonic() - due)
 
-    def _publish_diagnostics(self, now: int, tip: float, send: bool = True, record: bool = True) -> None:
+    def _publish_diagnostics(self, now: int, tip: float, send: bool = True, record: bool = True,
+                             row: tuple[Frame, int] | None = None) -> None:
         """``/diagnostics`` (``ftrm_ros.ros.diagnostics``): the modes' margins and the loop's health.
-        The reports while paused are not recorded (they would repeat one log time)."""
+        The reports while paused are not recorded (they would repeat one log time). ``row``
+        (frame, j): the report of that row, whose buckling counters are the frame's as of row j
+        (a block's rows are handed out after the whole block was advanced); else the engine's."""
         eng = self.engine
+        buckled, peak = eng.buckled_steps, eng.peak_compression
+        if row is not None and row[0].buckled_steps is not None:
+            frame, j = row
+            buckled, peak = int(frame.buckled_steps[j]), float(frame.peak_compression[j])
         prefix = self.get_fully_qualified_name()
         large = is_large_deflection(tip, eng.modal.beam.length)
         reasons = self.health.update(diagnostics.Sample(
             lag_s=self._lag_s(), paused=self.paused, lost_real_time_s=self.lost_real_time_s,
             dropped_publications=self.outbox.dropped, failed_publications=self.outbox.errors,
-            large_deflection=large, last_error=str(self.outbox.last_error), buckled_steps=eng.buckled_steps,
+            large_deflection=large, last_error=str(self.outbox.last_error), buckled_steps=buckled,
             buckling_load=eng.buckling_load))
         rec = self.recorder
         values = {"achieved_realtime_factor": f"{self.achieved_realtime_factor():.4f}",
@@ -327,9 +317,9 @@ class FrameSinks:
                   "failed_publications": str(self.outbox.errors),
                   "recording": str(rec.path) if rec else "off"}
         if eng.geometry.axial_loaded:
-            values.update({"peak_axial_compression [m/s^2]": f"{eng.peak_compression:.6g}",
+            values.update({"peak_axial_compression [m/s^2]": f"{peak:.6g}",
                            "buckling_load [m/s^2]": f"{eng.buckling_load:.6g}",
-                           "steps_past_buckling": str(eng.buckled_steps)})
+                           "steps_past_buckling": str(buckled)})
         if rec is not None:
             values.update({"recorded_messages": str(rec.messages_written), "dropped_messages": str(rec.messages_dropped),
                            "recording_error": str(rec.error) if rec.error else ""})

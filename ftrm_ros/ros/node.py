@@ -86,8 +86,12 @@ OVERRUN_S = 0.002
 MAX_INPUTS_PER_STEP = 1000
 FAST_BUDGET_S = 0.02
 #: Simulated time of one block as fast as possible while no input can arrive (each block has a
-#: fixed cost; the length was chosen by measurement: BENCHMARKS.md).
+#: fixed cost; the length was chosen by measurement: BENCHMARKS.md) ...
 FAST_BLOCK_S = 4.0
+#: ... and while a DDS subscriber or a Foxglove client takes the high-rate topics message by
+#: message: then the block's sends take most of its wall time, which a parameter change or a
+#: service call waits for, and a Foxglove client's backlog (1024 messages) must hold a block.
+FAST_BLOCK_WATCHED_S = 1.0
 #: ... and at most this many mode-steps (5 modes: 20 000 steps), so memory and latency stay bounded.
 FAST_BLOCK_MODE_STEPS = 100_000
 #: Publishing goes to the outbox for ``DIVERT_S`` when the loop is more than ``LATE_S`` behind real
@@ -609,7 +613,8 @@ class SimNode(AheadSinks, FrameSinks, Node):
 
     def _fast_block_steps(self) -> int:
         """Steps of the next block as fast as possible: ``FAST_BLOCK_S`` of simulated time while no
-        input can arrive (no publisher matched on the input topics, nothing queued), else one.
+        input can arrive (no publisher matched on the input topics, nothing queued;
+        ``FAST_BLOCK_WATCHED_S`` while someone takes the high-rate topics), else one.
 
         Capped so that one block's work stays bounded (``FAST_BLOCK_MODE_STEPS`` mode-steps) and
         its messages fit in half the recorder's queue (the loop waits for room before a block)."""
@@ -618,7 +623,8 @@ class SimNode(AheadSinks, FrameSinks, Node):
         if queued or self._inputs_matched():
             return 1
         eng = self.engine
-        steps = min(int(FAST_BLOCK_S / eng.dt), FAST_BLOCK_MODE_STEPS // eng.modal.num_modes)
+        seconds = FAST_BLOCK_WATCHED_S if self._streams_watched() else FAST_BLOCK_S
+        steps = min(int(seconds / eng.dt), FAST_BLOCK_MODE_STEPS // eng.modal.num_modes)
         room = getattr(self.recorder, "max_queue", None)
         if room is not None:
             every = self._publish_every()
@@ -626,6 +632,12 @@ class SimNode(AheadSinks, FrameSinks, Node):
             rare_per_step = (sum(RARE_RATES_HZ.values()) + clock_hz) * eng.dt
             steps = min(steps, int((room // 2) / (4 / every + rare_per_step)))
         return max(1, steps)
+
+    def _streams_watched(self) -> bool:
+        """Whether a DDS subscriber or a Foxglove client takes a high-rate topic (``/clock`` too)."""
+        pubs = self._stream_publishers
+        return any(pub.get_subscription_count() for pub in pubs) or (
+            self.viz is not None and any(self.viz.has_subscribers(pub.topic_name) for pub in pubs))
 
     def _run_block(self, limit: int, every: int, one_period: bool) -> int:
         """Apply what is due at this boundary, then advance one block of at most ``limit`` steps

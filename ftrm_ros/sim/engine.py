@@ -25,6 +25,7 @@ step indices at which its inputs were applied (re-simulation).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -32,6 +33,7 @@ import numpy as np
 
 from ftrm_ros.model.axial_stream import AxialStreams
 from ftrm_ros.model.errors import ParameterError
+from ftrm_ros.model.recurrence import warm_up
 from ftrm_ros.model.stability import is_large_deflection
 from ftrm_ros.sim.frames import Boundary, Frame
 from ftrm_ros.sim.geometry import Geometry, geometry
@@ -74,8 +76,13 @@ class Engine:
 
     # -- configuration -------------------------------------------------------------------------
     def _build(self, config: dict[str, Any]) -> tuple:
-        """Geometry and planes for ``config`` (no state is touched); refuses a buckled arm."""
+        """Geometry and planes for ``config`` (no state is touched); refuses a buckled arm. An
+        axially loaded arm's compiled step recurrence is made ready here, in the thread that asks
+        (the node's parameter and reset callbacks check a pending change with this), so that
+        applying it at a step boundary never compiles on the physics thread."""
         geo = geometry(config)
+        if geo.axial_loaded:
+            warm_up()
         load = self._constant_axial(config, geo)
         built = [build_plane(config, geo, plane, axial_load=load) for plane in geo.planes]
         check_buckling(built, config, geo.static_axial, load)
@@ -400,11 +407,11 @@ class Engine:
         peak = float(np.abs(frame.tip).max())
         if peak > self.peak_tip_deflection:
             self.peak_tip_deflection = peak
-        if frame.axial is not None:
-            compression = -float(frame.axial.min())
-            self.peak_compression = max(self.peak_compression, compression)
-            if compression >= self.buckling_load:
-                self.buckled_steps += int(np.count_nonzero(frame.axial <= -self.buckling_load))
+        if frame.axial is not None:  # the counters as of each row, and after the block
+            peaks = np.maximum.accumulate(np.maximum(-frame.axial, self.peak_compression))
+            buckled = self.buckled_steps + np.cumsum(frame.axial <= -self.buckling_load, dtype=np.int64)
+            self.peak_compression, self.buckled_steps = float(peaks[-1]), int(buckled[-1])
+            frame = dataclasses.replace(frame, buckled_steps=buckled, peak_compression=peaks)
         return frame
 
     def _axial_kicks(self, first: int, steps: int, acc: list[np.ndarray]) -> np.ndarray | None:

@@ -35,6 +35,11 @@ class Frame:
     tip_position: np.ndarray = None     # (N, 3) carriage + L e_a + deflection, world [m]
     plane_eta: tuple = ()               # η_n of each simulated plane, (N, num_modes) each [m]
     axial: np.ndarray | None = None     # (N,) a_ax [m/s²] (> 0 tension), None without axial load
+    # With an axial load, the engine's counters as of each row (``Engine.buckled_steps``, all steps
+    # with a_ax at or past −(buckling load); ``Engine.peak_compression``, the largest −a_ax since
+    # the last reset [m/s²]); None without one:
+    buckled_steps: np.ndarray | None = None     # (N,) int64
+    peak_compression: np.ndarray | None = None  # (N,)
 
     def __len__(self) -> int:
         return int(self.steps.size)

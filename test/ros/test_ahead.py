@@ -85,7 +85,7 @@ def check_served_markers_and_margins(path):
     """The markers and margins served from prepared rows: each marker is the arm at the step it is
     stamped with (its last point the recorded tip position of that step, its first the carriage:
     the recorded joint position, to rounding: the mode shapes are ~1e-17, not 0, at the clamp), on the 30 Hz grid of the simulation clock; each margins message
-    is the model's margins for the disturbance frequency in force when it was logged."""
+    is the model's margins for the disturbance frequency in force at its step."""
     from geometry_msgs.msg import PointStamped
     from mcap.reader import SeekingReader
     from rclpy.serialization import deserialize_message
@@ -119,5 +119,9 @@ def check_served_markers_and_margins(path):
         assert np.allclose((first.x, first.y, first.z), (0.0, joints[stamp], 0.0), rtol=0, atol=1e-15)
     before, after = Engine({}).margins.margin.tolist(), Engine({"disturbance.frequency": 40.0}).margins.margin.tolist()
     assert before != after
-    assert all(values == (before if log_time < change_ns else after) for log_time, values in margins)
+    # At the boundary's own log time a margins step can come just before the change (old values)
+    # or with it (new values): both are right.
+    assert all(values == before for log_time, values in margins if log_time < change_ns)
+    assert all(values == after for log_time, values in margins if log_time > change_ns)
+    assert all(values in (before, after) for log_time, values in margins if log_time == change_ns)
     assert any(t < change_ns for t, _ in margins) and any(t > change_ns for t, _ in margins)

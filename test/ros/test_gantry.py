@@ -5,6 +5,7 @@ oracles (``floquet.characteristic_exponent``, ``AxialModel.frequencies``), not f
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import Collector, call_service, start_sim
 
@@ -197,3 +198,35 @@ def test_the_papers_configuration_has_no_floquet_topic_until_a_change_loads_the_
     mu, margin = floquet.messages[-1].data  # the disturbance shakes along y: no periodic axial load
     assert mu == pytest.approx(0.0, abs=1e-9) and margin == math.inf
     assert sim.engine.geometry.static_axial == 9.81
+
+
+def test_diagnostics_count_buckling_as_of_their_own_step(ros, tmp_path):
+    """As fast as possible a block of several seconds is advanced before its rows go out: each
+    recorded /diagnostics report still gives the steps past buckling up to its own stamp, and the
+    warning in every report (oracle: the engine alone, counting a_ax <= -(buckling load) row by
+    row over the same steps)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from mcap.reader import SeekingReader
+    from rclpy.serialization import deserialize_message
+
+    from ftrm_ros.sim.engine import Engine
+    config = {"stage.joints": ["x", "y", "z"], "beam.axis": "+z", "beam.thickness_axis": "+x",
+              "disturbance.axis": "z", "disturbance.amplitude": 0.01, "disturbance.frequency": 100.0,
+              "motion.profile": "hold"}
+    path = tmp_path / "buckling.mcap"
+    sim = start_sim(ros, **config, **{"sim.realtime_factor": 0.0, "sim.duration": 6.0, "record.path": str(path)})
+    ros.wait_for(lambda: sim.done, timeout=60, what="the 6 s run")
+    sim.close()
+    engine = Engine(config)
+    past = engine.advance(6000).axial <= -engine.buckling_load
+    reports = []
+    with open(path, "rb") as f:
+        for _, _, message in SeekingReader(f).iter_messages(topics=["/diagnostics"]):
+            status = deserialize_message(message.data, DiagnosticArray).status[-1]
+            values = {kv.key: kv.value for kv in status.values}
+            reports.append((message.log_time, status.message, int(values["steps_past_buckling"])))
+    assert [t for t, _, _ in reports] == [k * 1_000_000_000 for k in range(1, 7)]
+    for t, text, count in reports:
+        k = t // 1_000_000  # steps up to the report's own
+        assert count == int(np.count_nonzero(past[:k])) > 0, t
+        assert "buckling load" in text, (t, text)

@@ -373,3 +373,32 @@ def test_resim_of_a_paused_and_resumed_run_is_bit_exact(ros, tmp_path):
     result = resimulate(path)
     assert result.compared == len(run.tip) >= 80 and not result.truncated
     assert result.identical, f"max difference {result.max_difference}"
+
+
+def test_fast_blocks_are_shorter_while_someone_takes_the_streams(ros, monkeypatch):
+    """As fast as possible a block lasts FAST_BLOCK_S of simulated time while nobody takes the
+    high-rate topics, FAST_BLOCK_WATCHED_S once a subscriber on tip/deflection matched (its sends
+    then fill the block's wall time, which a parameter change or a service call waits for)."""
+    from geometry_msgs.msg import Vector3Stamped
+
+    from ftrm_ros.ros import node as node_module
+    blocks = []
+    steps_of = node_module.SimNode._fast_block_steps
+
+    def recording(self):
+        before = self.pub_deflection.get_subscription_count() > 0
+        steps = steps_of(self)
+        if before == (self.pub_deflection.get_subscription_count() > 0):  # not matched in between
+            blocks.append((steps, before))
+        return steps
+    monkeypatch.setattr(node_module.SimNode, "_fast_block_steps", recording)
+    sim = start_sim(ros, **{"sim.realtime_factor": 0.0, "sim.duration": 200.0})
+    ros.wait_for(lambda: len(blocks) >= 3, timeout=TIMEOUT, what="three blocks")
+    tip = Collector(ros.probe(), Vector3Stamped, "/tip/deflection", QoSProfile(depth=10))
+    ros.wait_for(lambda: sum(watched for _, watched in blocks) >= 3, event=tip.event, timeout=TIMEOUT,
+                 what="three blocks with the subscriber matched")
+    sim.close()
+    alone = {steps for steps, watched in blocks if not watched}
+    watched = {steps for steps, watched in blocks if watched}
+    assert alone == {int(round(node_module.FAST_BLOCK_S / 1e-3))}
+    assert watched == {int(round(node_module.FAST_BLOCK_WATCHED_S / 1e-3))}

@@ -37,8 +37,10 @@ def test_a_block_of_markers_is_each_marker_alone(config):
     frame = engine.advance(200)
     steps = np.array([0, 33, 66, 100, 133, 166, 199])
     now = (steps + 1) * 1_000_000 + 7
-    rows = BeamMarker().encode_rows(engine, 1, now, frame.carriage[steps], [e[steps] for e in frame.plane_eta])
-    built, alone = BeamMarker(), BeamMarker()
+    # One instance for the block and the single markers: rclpy leaves the padding bytes of the
+    # message it serialises into the template as it finds them, so two templates may differ there.
+    alone, built = BeamMarker(), BeamMarker()
+    rows = alone.encode_rows(engine, 1, now, frame.carriage[steps], [e[steps] for e in frame.plane_eta])
     assert rows.dtype == np.uint8 and rows.shape[0] == steps.size
     for i, j in enumerate(steps):
         carriage, eta = frame.carriage[j], [e[j] for e in frame.plane_eta]

@@ -75,3 +75,24 @@ def test_bad_shapes_are_refused(change):
         work = work.astype(np.float32)
     with pytest.raises(ValueError, match="recur"):
         recur(matrix, work, kick)
+
+
+def test_compiled_without_a_cache_where_numba_cannot_keep_one(monkeypatch):
+    """With no writable cache directory numba refuses ``cache=True`` ("no locator available"):
+    the kernel is then compiled without one, and gives the same bits."""
+    import numba
+
+    from ftrm_ros.model import recurrence
+    real_njit, asked = numba.njit, []
+
+    def njit(**options):
+        asked.append(options["cache"])
+        if options["cache"]:
+            raise RuntimeError("cannot cache function '_loop': no locator available for file 'recurrence.py'")
+        return real_njit(**options)
+    monkeypatch.setattr(numba, "njit", njit)
+    monkeypatch.setattr(recurrence, "_kernel", None)
+    matrix, work, kick = case(seed=9)
+    expected = python_floats(matrix, work, kick)
+    recur(matrix, work, kick)
+    assert asked == [True, False] and work.tobytes() == expected.tobytes()
