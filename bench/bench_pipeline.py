@@ -15,7 +15,9 @@ and all others) and rosbags (when installed).
     .venv/bin/python bench/bench_pipeline.py [--sim-seconds 60] [--runs 3] [--check] [--params-file config/gantry.yaml]
         [--baseline-src DIR --baseline-module ftrm_ros.node]   # e.g. a `git worktree` of an older commit
 
-``--check`` exits 1 unless: with recording ≥ 100× real time, without ≥ 1000×, and the file checks.
+``--check`` exits 1 unless: with recording ≥ 100× real time, without ≥ 1000× (the default scenario's
+target, issue 10; not checked with ``--params-file``: issue 12 sets the gantry only the recording
+target), and the file checks.
 """
 from __future__ import annotations
 
@@ -162,7 +164,7 @@ def main(argv=None) -> int:
     rec, bare = statistics.median(walls[("new", True)]), statistics.median(walls[("new", False)])
     if rec < TARGET_RECORDING:
         missed.append(f"recording: {rec:.0f}x < {TARGET_RECORDING:g}x")
-    if bare < TARGET_NO_RECORDING:
+    if bare < TARGET_NO_RECORDING and not PARAMS_FILES:
         missed.append(f"no recording: {bare:.0f}x < {TARGET_NO_RECORDING:g}x")
     missed += problems
     for line in missed:

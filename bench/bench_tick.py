@@ -81,9 +81,9 @@ def node_ticks(seconds: float, params: list[str]) -> None:
     sys.setswitchinterval(2e-4)  # as ftrm_ros.tools.sim
     acc, cnt = collections.defaultdict(float), collections.Counter()
     for cls, names in ((node_module.SimNode, ["_tick", "_run_block", "_apply_boundary", "_choose_publishing"]),
-                       (ahead.AheadSinks, ["_serve_ahead", "_prepare_ahead", "_serve_rows", "_block_payload",
+                       (ahead.AheadSinks, ["_serve_ahead", "_prepare_ahead", "_serve_rows", "_block_payload", "_block_rare",
                                            "_record_block", "_settle"]),
-                       (emit.FrameSinks, ["_emit", "_stream_rows", "_send", "_publish_rare"]),
+                       (emit.FrameSinks, ["_emit", "_stream_rows", "_send", "_hand_out_rare"]),
                        (engine.Engine, ["advance"]),
                        (lookahead.Lookahead, ["prepare_copy", "prepare_advance", "start"])):
         for name in names:

@@ -46,8 +46,9 @@ class AheadSinks:
 
     def _block_payload(self, block: Block, every: int) -> None:
         """Build a block's messages once: its stamps, the high-rate topics' CDR rows (the same
-        numpy encoders as a fast-mode block), the markers' and margins' rows, and per row what
-        goes out at its step (diagnostics are built at their turn: they report the loop's state)."""
+        numpy encoders as a fast-mode block) and per row what goes out at its step; the markers'
+        and margins' rows are a second piece (``_block_rare``; diagnostics are built at their
+        turn: they report the loop's state)."""
         frame = block.frame
         now = self._time_offset_ns + frame.steps * self._dt_ns
         streams = [(pub, topic, idx.tolist(), idx, data) for pub, topic, idx, data in self._stream_rows(frame, now, every)]
@@ -55,19 +56,32 @@ class AheadSinks:
         for pub, _, idx_list, _, data in streams:
             for i, j in enumerate(idx_list):
                 sends[j].append((pub, data, i))
-        rare = [[] for _ in range(len(frame))]  # row -> (kind, prepared CDR row or None), in order
+        rare = [[] for _ in range(len(frame))]  # row -> [kind, prepared CDR row or None], in order
         due = self._rare_steps(now)
-        prepared = self._prepared(self._rare_rows(frame, due, now))
         for j, kind in due:
-            rare[j].append((kind, prepared.get((j, kind))))
-        block.payload = (now, streams, sends, rare)
+            rare[j].append([kind, None])
+        block.payload = (now, streams, sends, rare, due)  # due: rows still to prepare (``_block_rare``)
+
+    def _block_rare(self, block: Block) -> bool:
+        """The second piece of a block's messages: its markers' and margins' CDR rows (a
+        diagnostics message stays unprepared). False if there was nothing left to do."""
+        now, _, _, rare, due = block.payload
+        if not due:
+            return False
+        prepared = self._prepared(self._rare_rows(block.frame, due, now))
+        for j, kind in due:
+            for item in rare[j]:
+                if item[0] == kind:
+                    item[1] = prepared.get((j, kind))
+        due.clear()
+        return True
 
     def _serve_rows(self, block: Block, lo: int, hi: int) -> None:
         """Hand rows ``lo:hi`` of a block to the DDS publishers and a Foxglove client watching a
         topic, in the order of ``_emit`` (at each step the streams in table order, then
         Foxglove's, then the rare messages); the recording takes them with ``_record_block`` (the
         rare messages' records wait in ``block.deferred`` until then)."""
-        now, streams, sends, rare = block.payload
+        now, streams, sends, rare, _ = block.payload
         viz = self.viz
         watched = [] if viz is None else [(topic, idx_list, data) for _, topic, idx_list, _, data in streams
                                           if viz.has_subscribers(topic)]
@@ -142,6 +156,7 @@ class AheadSinks:
             block = ahead.current
         if block.payload is None:
             self._block_payload(block, every)
+        self._block_rare(block)  # if the pieces of ``_prepare_ahead`` have not done it yet
         block, lo, hi = ahead.serve(steps)
         self._serve_rows(block, lo, hi)
         if (hi - block.recorded) * self.engine.dt >= RECORD_AHEAD_S:
@@ -159,8 +174,8 @@ class AheadSinks:
             self.engine = ahead.engine
 
     def _prepare_ahead(self, every: int) -> None:
-        """One piece of the next block (copy the engine, advance it, build its messages), so
-        that no single tick does all of it."""
+        """One piece of the next block (copy the engine, advance it, build its streams' messages,
+        then its markers' and margins'), so that no single tick does all of it."""
         ahead = self._ahead
         if not ahead.blocks:
             return
@@ -168,6 +183,8 @@ class AheadSinks:
         duration_ns = int(round(self.engine.config["sim.duration"] * 1e9))
         if last.payload is None:
             self._block_payload(last, every)
+        elif self._block_rare(last):
+            pass
         elif len(ahead.blocks) == 1 and not (0 < duration_ns <= self._time_offset_ns + last.end * self._dt_ns):
             if not ahead.prepare_copy():
                 ahead.prepare_advance(self._ahead_steps(last.end, duration_ns))
