@@ -673,17 +673,27 @@ def _flood_sim_command(executor: str, record_dir: Path | None) -> list[str]:
     return cmd
 
 
-def _timed_window(probe: Probe, rss: RssSampler, seconds: float) -> dict:
+def _caught_up(probe: Probe, t: float, timeout: float, alive=None) -> None:
+    """Wait until the probe got a tip deflection the node published after ``t`` (monotonic s):
+    each writer's messages arrive in order, so what was published up to ``t`` and will arrive has
+    then arrived, however far a loaded machine left the probe's executor behind."""
+    probe.wait_for(lambda: bool(probe.arrivals) and probe.arrivals[-1][0] > t, timeout,
+                   "a tip deflection published after the window (the probe catching up)", alive)
+
+
+def _timed_window(probe: Probe, rss: RssSampler, seconds: float, timeout: float = 60.0, alive=None) -> dict:
     """``window_stats`` over a window of fixed wall length ``seconds`` starting now (a
-    measurement, not a wait for an event)."""
+    measurement, not a wait for an event), once the probe has caught up with it."""
     t0 = time.monotonic()
     time.sleep(seconds)  # a measurement window of fixed length, not a wait for an event
-    return window_stats(probe, rss, t0, time.monotonic())
+    t1 = time.monotonic()
+    _caught_up(probe, t1, timeout, alive)
+    return window_stats(probe, rss, t0, t1)
 
 
 def _publisher_flood(result: FloodResult, probe: Probe, rss: RssSampler, pubs: list[subprocess.Popen],
                      env: dict, domain_id: int, publishers: int, rate: float, seconds: float,
-                     bad_fraction: float, publisher_nice: int, startup_timeout: float) -> None:
+                     bad_fraction: float, publisher_nice: int, startup_timeout: float, alive=None) -> None:
     """Run ``publishers`` flood-publisher processes (appended to ``pubs``, which the caller
     ends) and wait for them; fill ``result.publishers``, ``result.flood`` (the window from the
     last start to the first end) and ``result.rss_growth_flood_mb``."""
@@ -699,6 +709,7 @@ def _publisher_flood(result: FloodResult, probe: Probe, rss: RssSampler, pubs: l
     for p in pubs:
         p.wait(timeout=30)
     result.publishers = reports
+    _caught_up(probe, t2, startup_timeout, alive)
     result.flood = window_stats(probe, rss, t1, t2)
     rss_values = rss.between(t1 - 0.5, t2 + 0.5)
     if rss_values:
@@ -745,11 +756,11 @@ def run_flood(domain_id: int, seconds: float = 20.0, rate: float = 10_000.0, pub
                        alive)
         # Warm-up: past the node's start-up catch-up, until its first diagnostics are out.
         probe.wait_for(lambda: len(probe.diagnostics) >= 2, startup_timeout, "two diagnostics", alive)
-        result.baseline = _timed_window(probe, rss, baseline)
+        result.baseline = _timed_window(probe, rss, baseline, startup_timeout, alive)
         if publishers > 0:
             _publisher_flood(result, probe, rss, pubs, env, domain_id, publishers, rate, seconds,
-                             bad_fraction, publisher_nice, startup_timeout)
-        result.after = _timed_window(probe, rss, after)
+                             bad_fraction, publisher_nice, startup_timeout, alive)
+        result.after = _timed_window(probe, rss, after, startup_timeout, alive)
         if not alive():
             raise NodeDied("the node died during the flood")
         if huge_trajectory:
