@@ -43,8 +43,9 @@ class FrameSinks:
         rows for the whole block at once (``ftrm_ros.bag.cdr``) and go to the recorder as one batch,
         which writes them in log-time order, and message by message in step order to the DDS
         publishers and to a Foxglove client watching the topic; markers and margins likewise (their
-        rows built for the block), diagnostics built one by one at their turn. As fast as possible, nothing is published on a topic that no subscriber matches
-        (a latched margins message is republished only when it changes).
+        rows built for the block), diagnostics built one by one at their turn. As fast as
+        possible, nothing is published on a topic that no subscriber matches (a latched margins
+        message is republished only when it changes).
         """
         now = self._time_offset_ns + frame.steps * self._dt_ns
         rare = self._rare_steps(now)
@@ -112,11 +113,11 @@ class FrameSinks:
                        record: bool) -> None:
         """Publish the marker or margins message due at row ``j`` from its prepared CDR row
         ``data`` (and record it, if ``record``), or build, publish and record the diagnostics
-        due there (never prepared: they report the loop's state when they go out, and the
-        engine's counters as of row ``j``)."""
+        due there (``data`` None: never prepared, they report the loop's state when they go
+        out, and the engine's counters as of row ``j``)."""
         pub = self._rare_publisher(kind)
         send = self._realtime or pub.get_subscription_count() > 0
-        if data is None:
+        if kind == "diagnostics":
             self._publish_diagnostics(now, float(frame.tip[j]), send, row=(frame, j))
         elif send or self.viz is not None or (record and self.recorder is not None):
             self._publish(pub, self.topics[kind], data.tobytes(), now, send, record=record)
