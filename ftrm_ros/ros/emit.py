@@ -91,6 +91,8 @@ class FrameSinks:
         """kind -> (rows of ``frame``, CDR rows) of the markers and margins due in a block
         (``rare``, from ``_rare_steps``): built at once, as the streams are."""
         built = {}
+        if not rare:  # most real-time periods
+            return built
         for kind in ("marker", "margins"):
             steps = np.array([j for j, k in rare if k == kind], dtype=np.int64)
             if not steps.size:
