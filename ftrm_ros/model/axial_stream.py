@@ -140,7 +140,7 @@ class AxialStream:
         self.dt = check_real("dt", dt, low=1e-7, high=0.1, unit="s")
         self.static_axial = check_real("static_axial", static_axial, low=-1e6, high=1e6, unit="m/s^2")
         n = axial.num_modes
-        warm_up()  # the compiled recurrence ready before any step (a real-time loop's first one)
+        warm_up()  # compiled here at the latest (the engine does it earlier, off the physics thread: Engine._build)
         self._x = np.zeros(2 * n)  # (η, η̇)
         self._work = None  # kept (rows, 2n + w) work array of ``advance``, made by ``set_harmonics``
         self.set_harmonics(harmonics)
