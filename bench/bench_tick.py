@@ -3,6 +3,7 @@
 how late it wakes on this machine, with and without the timer slack the physics thread sets.
 
     AMENT_PREFIX_PATH=.venv .venv/bin/python bench/bench_tick.py [--seconds 8] [-p name:=value ...]
+        [--params-file config/gantry.yaml]
     .venv/bin/python bench/bench_tick.py --sleep-loop
 
 The wrappers add ~1 µs a call, so the per-call figures are upper bounds; the table is sorted by
@@ -53,17 +54,21 @@ def sleep_loop(seconds: float, slack_ns: int | None) -> str:
             f"p99 {out['p99'] * 1e6:5.0f} us")
 
 
-def wrap(acc, cnt, cls, name) -> None:
+def wrap(acc, cnt, cls, name, starts=None) -> None:
     function = getattr(cls, name)
     key = f"{cls.__name__}.{name}"
 
     def timed(*args, **kwargs):
         start = time.perf_counter()
+        if starts is not None:
+            starts.append([time.monotonic(), args[0]._next_deadline(), None])
         result = None
         try:
             result = function(*args, **kwargs)
             return result
         finally:
+            if starts is not None:
+                starts[-1][2] = time.monotonic()
             acc[key] += time.perf_counter() - start
             cnt[key] += 1
             if name == "_tick" and result == 0.0:  # no sleep: it ended after the next tick was due
@@ -71,7 +76,32 @@ def wrap(acc, cnt, cls, name) -> None:
     setattr(cls, name, timed)
 
 
-def node_ticks(seconds: float, params: list[str]) -> None:
+def start_lateness(starts: list) -> str:
+    """How late each tick started against the wall time of the publish step it runs first (the
+    deadline the tick before slept to): p50/p99/max over the window, and the share of ticks more
+    than 0.5 ms late split by what the tick before did: ran over (ended after this deadline) or
+    not (a late wake-up, or the thread waited for the CPU or the GIL)."""
+    late, after_long, after_short = [], 0, 0
+    for (t, deadline, _), (_, _, end) in zip(starts[1:], starts[:-1]):
+        if deadline is None or end is None:
+            continue
+        late.append(max(0.0, t - deadline))
+        if t - deadline > 5e-4:
+            if end > deadline:
+                after_long += 1
+            else:
+                after_short += 1
+    if not late:
+        return "tick start lateness: no ticks"
+    count = len(late)
+    late.sort()
+    pick = [late[count // 2], late[min(count - 1, int(count * 0.99))], late[-1]]
+    return ("tick start lateness p50 / p99 / max: " + " / ".join(f"{x * 1e6:.0f}" for x in pick) + " us; "
+            f"> 0.5 ms late: {after_long / count * 100:.2f} % after a tick that ran over, "
+            f"{after_short / count * 100:.2f} % after one that did not")
+
+
+def node_ticks(seconds: float, params: list[str], params_files: list[str] = ()) -> None:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
@@ -80,7 +110,18 @@ def node_ticks(seconds: float, params: list[str]) -> None:
     from ftrm_ros.sim import engine, lookahead
     sys.setswitchinterval(2e-4)  # as ftrm_ros.tools.sim
     acc, cnt = collections.defaultdict(float), collections.Counter()
-    for cls, names in ((node_module.SimNode, ["_tick", "_run_block", "_apply_boundary", "_choose_publishing"]),
+    starts = []
+
+    def next_deadline(node):  # the wall time of the next publish step, as _tick computes its wake-up
+        rtf = node.engine.config["sim.realtime_factor"]
+        if rtf <= 0 or node.paused:
+            return None
+        every = node._publish_every()
+        step = (node.step_index // every + 1) * every
+        return node._anchor_wall + (step - node._anchor_step) * node.engine.dt / rtf
+    node_module.SimNode._next_deadline = next_deadline
+    wrap(acc, cnt, node_module.SimNode, "_tick", starts)
+    for cls, names in ((node_module.SimNode, ["_run_block", "_apply_boundary", "_choose_publishing"]),
                        (ahead.AheadSinks, ["_serve_ahead", "_prepare_ahead", "_serve_rows", "_block_payload", "_block_rare",
                                            "_record_block", "_settle"]),
                        (emit.FrameSinks, ["_emit", "_stream_rows", "_send", "_hand_out_rare"]),
@@ -88,7 +129,8 @@ def node_ticks(seconds: float, params: list[str]) -> None:
                        (lookahead.Lookahead, ["prepare_copy", "prepare_advance", "start"])):
         for name in names:
             wrap(acc, cnt, cls, name)
-    args = ["sim", "--ros-args", "-p", "sim.duration:=0.0"] + [x for p in params for x in ("-p", p)]
+    args = (["sim", "--ros-args"] + [x for f in params_files for x in ("--params-file", f)]
+            + ["-p", "sim.duration:=0.0"] + [x for p in params for x in ("-p", p)])
     rclpy.init(args=args)
     node = node_module.SimNode()
     executor = SingleThreadedExecutor()
@@ -99,6 +141,7 @@ def node_ticks(seconds: float, params: list[str]) -> None:
             executor.spin_once(timeout_sec=0.1)
         acc.clear()
         cnt.clear()
+        starts.clear()
         cpu0, start = time.process_time(), time.monotonic()
         while time.monotonic() - start < seconds:
             executor.spin_once(timeout_sec=0.1)
@@ -110,6 +153,7 @@ def node_ticks(seconds: float, params: list[str]) -> None:
     print(f"wall {wall:.1f} s, process CPU {cpu / wall * 100:.1f} %, {cnt['SimNode._tick'] / wall:.0f} ticks/s, "
           f"load average {os.getloadavg()[0]:.2f}")
     print(f"ticks that ended after the next tick was due: {cnt['late ticks']} of {cnt['SimNode._tick']}")
+    print(start_lateness(starts))
     for key, total in sorted(acc.items(), key=lambda kv: -kv[1]):
         print(f"{key:32s} {total / wall * 100:6.2f} % of wall  {total / max(cnt[key], 1) * 1e6:8.1f} us/call  "
               f"{cnt[key] / wall:7.0f} calls/s")
@@ -119,13 +163,14 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=8.0)
     parser.add_argument("-p", dest="params", action="append", default=[], help="name:=value for the node")
+    parser.add_argument("--params-file", action="append", default=[], help="a ROS parameters file for the node")
     parser.add_argument("--sleep-loop", action="store_true", help="measure a bare 1 kHz sleep loop instead")
     args = parser.parse_args(argv)
     if args.sleep_loop:
         for slack in (None, 1, None, 1):
             print(sleep_loop(min(args.seconds, 5.0), slack))
         return 0
-    node_ticks(args.seconds, args.params)
+    node_ticks(args.seconds, args.params, args.params_file)
     return 0
 
 

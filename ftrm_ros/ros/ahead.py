@@ -5,14 +5,15 @@ In real time a block is one publish period, and one step of ``Engine.advance`` p
 encoders cost ~0.5 ms of Python a millisecond on this project's machine, most of it overhead. While
 no input publisher is matched, the loop serves the rows of a block of ``AHEAD_S`` computed ahead on
 a copy of the engine (its messages built once, by the same numpy encoders as a fast-mode block),
-prepares the next block a piece a tick after its sends (copy, advance, build), records the served
+prepares the next block a piece a tick after its sends (copy; advance and encode, ``AHEAD_PIECE_STEPS``
+a piece; the markers and margins), records the served
 rows every ``RECORD_AHEAD_S`` as one batch, and settles the engine at exactly the served step before
 anything queued applies (``SimNode._apply_boundary``). Steps, inputs and bits are the same as one
 ``Engine.advance`` a period (``test/unit/test_lookahead.py``); BENCHMARKS.md has the A/B.
 
 What it changes, measured or by construction: a boundary that applied something starts the next
-block inside the tick that follows it (one copy and one advance, ~1–2 ms here), so that tick's
-sends are late; recorded ``publish_time`` is the time a 20 ms batch was handed over (up to 20 ms
+block inside the tick that follows it (one copy and one advance of a short first block,
+``AHEAD_PIECE_STEPS``, ~1 ms here), so that tick's sends are late; recorded ``publish_time`` is the time a 20 ms batch was handed over (up to 20 ms
 after the send), and ``recorded_messages`` in ``/diagnostics`` lags by that batch; if the physics
 thread does not stop within ``close()``'s 5 s join (a publish stuck in the middleware), the up to
 20 ms of rows sent but not yet handed to the recorder are not recorded.
@@ -30,10 +31,15 @@ import numpy as np
 from ftrm_ros.sim.lookahead import Block, Lookahead
 
 #: Simulated time of a block computed ahead in real time (``ftrm_ros.sim.lookahead``) ...
-AHEAD_S = 0.1
-#: ... and at most this many steps (a block's advance is one piece of a tick's work: 500 steps of
-#: the gantry's two planes cost ~2 ms here; at dt = 1e-5 s 0.1 s would be 10 000 steps).
-AHEAD_MAX_STEPS = 500
+AHEAD_S = 1.0
+#: ... and at most this many steps (at dt = 1e-5 s 1 s would be 100 000; a boundary that settles
+#: the engine advances it up to a block's steps at once) ...
+AHEAD_MAX_STEPS = 1000
+#: ... advanced and encoded at most this many steps a piece (``Lookahead.prepare_advance``,
+#: ``AheadSinks._payload_piece``): each piece of a block has a fixed cost (~0.2 ms of numpy calls
+#: here) and must fit beside a tick's sends; a piece that does not makes the next tick's sends
+#: late (BENCHMARKS.md, "Real-time ticks").
+AHEAD_PIECE_STEPS = 250
 #: ... whose served rows go to the recording at least this often [s of simulated time] (this adds
 #: to what a SIGKILL can lose, beside the recorder's ``record.flush_period``).
 RECORD_AHEAD_S = 0.02
@@ -45,27 +51,48 @@ class AheadSinks:
     """Serving real-time periods from frames computed ahead (mixin of ``SimNode``; see the module docstring)."""
 
     def _block_payload(self, block: Block, every: int) -> None:
-        """Build a block's messages once: its stamps, the high-rate topics' CDR rows (the same
-        numpy encoders as a fast-mode block) and per row what goes out at its step; the markers'
-        and margins' rows are a second piece (``_block_rare``; diagnostics are built at their
-        turn: they report the loop's state)."""
-        frame = block.frame
-        now = self._time_offset_ns + frame.steps * self._dt_ns
-        streams = [(pub, topic, idx.tolist(), idx, data) for pub, topic, idx, data in self._stream_rows(frame, now, every)]
-        sends = [[] for _ in range(len(frame))]  # row -> (publisher, rows, index), in table order
-        for pub, _, idx_list, _, data in streams:
-            for i, j in enumerate(idx_list):
-                sends[j].append((pub, data, i))
-        rare = [[] for _ in range(len(frame))]  # row -> [kind, prepared CDR row or None], in order
+        """Build a block's messages (all of ``_payload_piece`` at once)."""
+        while not self._payload_piece(block, every):
+            pass
+
+    def _payload_piece(self, block: Block, every: int) -> bool:
+        """One piece of a block's messages: the high-rate topics' CDR rows of its next part (the
+        frame of one advance piece; the same numpy encoders as a fast-mode block); with the last,
+        the payload: its stamps, each topic's rows and the rare messages due at its rows (the
+        markers' and margins' rows are a piece of their own, ``_block_rare``; diagnostics are built
+        at their turn: they report the loop's state). True once the payload is built. Which stream
+        sends at a row is looked up when it is served (no per-row lists: they cost more than the
+        encoders for a block of 1000 rows)."""
+        encoded = block.encoded
+        if len(encoded) < len(block.parts):
+            part, offset = block.parts[len(encoded)], sum(len(p) for p in block.parts[:len(encoded)])
+            now = self._time_offset_ns + part.steps * self._dt_ns
+            encoded.append([(pub, topic, idx + offset, data) for pub, topic, idx, data in self._stream_rows(part, now, every)])
+            if len(encoded) < len(block.parts):
+                return False
+        topics = {}  # topic -> (publisher, row indices, CDR rows), in the order the parts list them
+        for streams in encoded:
+            for pub, topic, idx, data in streams:
+                topics.setdefault(topic, (pub, [], []))
+                topics[topic][1].append(idx)
+                topics[topic][2].append(data)
+        streams = []
+        for topic, (pub, idx, data) in topics.items():
+            idx = idx[0] if len(idx) == 1 else np.concatenate(idx)
+            streams.append((pub, topic, idx.tolist(), idx, data[0] if len(data) == 1 else np.concatenate(data)))
+        now = self._time_offset_ns + block.frame.steps * self._dt_ns
+        rare = {}  # row -> [[kind, prepared CDR row or None], ...], in order
         due = self._rare_steps(now)
         for j, kind in due:
-            rare[j].append([kind, None])
-        block.payload = (now, streams, sends, rare, due)  # due: rows still to prepare (``_block_rare``)
+            rare.setdefault(j, []).append([kind, None])
+        block.payload = (now, streams, rare, due)  # due: rows still to prepare (``_block_rare``)
+        block.encoded = []
+        return True
 
     def _block_rare(self, block: Block) -> bool:
         """The second piece of a block's messages: its markers' and margins' CDR rows (a
         diagnostics message stays unprepared). False if there was nothing left to do."""
-        now, _, _, rare, due = block.payload
+        now, _, rare, due = block.payload
         if not due:
             return False
         prepared = self._prepared(self._rare_rows(block.frame, due, now))
@@ -81,20 +108,23 @@ class AheadSinks:
         topic, in the order of ``_emit`` (at each step the streams in table order, then
         Foxglove's, then the rare messages); the recording takes them with ``_record_block`` (the
         rare messages' records wait in ``block.deferred`` until then)."""
-        now, streams, sends, rare, _ = block.payload
+        now, streams, rare, _ = block.payload
         viz = self.viz
         watched = [] if viz is None else [(topic, idx_list, data) for _, topic, idx_list, _, data in streams
                                           if viz.has_subscribers(topic)]
+        sends = [(pub, idx_list, data) for pub, _, idx_list, _, data in streams]
         self._deferred = block.deferred
         try:
             for j in range(lo, hi):
-                for pub, data, i in sends[j]:
-                    self._send(pub, data[i].tobytes())
+                for pub, idx_list, data in sends:
+                    i = bisect.bisect_left(idx_list, j)
+                    if i < len(idx_list) and idx_list[i] == j:
+                        self._send(pub, data[i].tobytes())
                 for topic, idx_list, data in watched:
                     i = bisect.bisect_left(idx_list, j)
                     if i < len(idx_list) and idx_list[i] == j:
                         viz.write(topic, data[i].tobytes(), max(int(now[j]), 1))
-                for kind, data in rare[j]:
+                for kind, data in rare.get(j, ()):
                     self._hand_out_rare(kind, block.frame, j, int(now[j]), data, record=True)
         finally:
             self._deferred = None
@@ -152,7 +182,7 @@ class AheadSinks:
         if block is None:
             size = self._ahead_steps(ahead.served, duration_ns)
             if ahead.prepare_advance(size) is None:
-                ahead.start(size)
+                ahead.start(min(size, AHEAD_PIECE_STEPS))  # a short first block: this tick waits for it
             block = ahead.current
         if block.payload is None:
             self._block_payload(block, every)
@@ -174,20 +204,21 @@ class AheadSinks:
             self.engine = ahead.engine
 
     def _prepare_ahead(self, every: int) -> None:
-        """One piece of the next block (copy the engine, advance it, build its streams' messages,
-        then its markers' and margins'), so that no single tick does all of it."""
+        """One piece of the next block (copy the engine, advance it a piece at a time, build its
+        streams' messages a part at a time, then its markers' and margins'), so that no single tick
+        does all of it."""
         ahead = self._ahead
         if not ahead.blocks:
             return
         last = ahead.blocks[-1]
         duration_ns = int(round(self.engine.config["sim.duration"] * 1e9))
         if last.payload is None:
-            self._block_payload(last, every)
+            self._payload_piece(last, every)
         elif self._block_rare(last):
             pass
         elif len(ahead.blocks) == 1 and not (0 < duration_ns <= self._time_offset_ns + last.end * self._dt_ns):
             if not ahead.prepare_copy():
-                ahead.prepare_advance(self._ahead_steps(last.end, duration_ns))
+                ahead.prepare_advance(self._ahead_steps(last.end, duration_ns), AHEAD_PIECE_STEPS)
 
     def _settle(self) -> None:
         """Leave the frames computed ahead: record what was served, bring the engine to exactly

@@ -1,7 +1,7 @@
 """What the engine hands out: a block's outputs as arrays (``Frame``), and what a block boundary did."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -43,6 +43,23 @@ class Frame:
 
     def __len__(self) -> int:
         return int(self.steps.size)
+
+
+def concat_frames(frames: list[Frame]) -> Frame:
+    """The frame of consecutive blocks' frames, row after row (``Engine.advance`` does not depend
+    on how a run is cut, so this is the frame of one advance over all of them, to the bit)."""
+    if len(frames) == 1:
+        return frames[0]
+    values = {}
+    for f in fields(Frame):
+        parts = [getattr(frame, f.name) for frame in frames]
+        if parts[0] is None:
+            values[f.name] = None
+        elif isinstance(parts[0], tuple):
+            values[f.name] = tuple(np.concatenate(column) for column in zip(*parts))
+        else:
+            values[f.name] = np.concatenate(parts)
+    return Frame(**values)
 
 
 @dataclass

@@ -12,9 +12,9 @@ served from a block are the rows the settled engine would have produced, and re-
 bit-exact. A fully served block's copy *becomes* the engine (it holds exactly the state after the
 block), so a block costs one copy and one batch advance.
 
-The work of preparing the next block is split into pieces (copy, advance; the node adds its own,
-building the messages) so that the loop can do one a tick after its sends, and no tick takes much
-longer than the others.
+The work of preparing the next block is split into pieces (copy, then the advance, itself cut into
+sub-blocks of ``piece`` steps when asked; the node adds its own, building the messages) so that the
+loop can do one a tick after its sends, and no tick takes much longer than the others.
 
 ROS-free; the node (``ftrm_ros.ros.node``) decides when blocks are used (real time, no input
 publisher matched) and what a block's payload is.
@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ftrm_ros.sim.engine import Engine
-from ftrm_ros.sim.frames import Frame
+from ftrm_ros.sim.frames import Frame, concat_frames
 
 
 @dataclass
@@ -40,6 +40,8 @@ class Block:
     payload: Any = None  # built once by the consumer (the node: the block's CDR rows)
     recorded: int = 0    # rows the consumer has recorded (the node records a block once served)
     deferred: list = field(default_factory=list)  # the consumer's records held until then
+    parts: list = field(default_factory=list)     # the frames of the pieces it was advanced in, in order
+    encoded: list = field(default_factory=list)   # the consumer's work on its parts so far
 
     @property
     def end(self) -> int:
@@ -70,7 +72,9 @@ class Lookahead:
         self.engine = engine
         self.served = engine.step_index  # rows up to this step index have been served
         self.blocks: list[Block] = []    # the current block first, then at most one prepared one
-        self._copy: Engine | None = None  # the next block's engine, copied but not advanced yet
+        self._copy: Engine | None = None  # the next block's engine, copied but not (fully) advanced yet
+        self._parts: list[Frame] = []     # its frames so far, when advanced a piece at a time
+        self._target = 0                  # the steps of the block being advanced in pieces
 
     @property
     def current(self) -> Block | None:
@@ -96,16 +100,35 @@ class Lookahead:
         self._copy = copy_engine(self.blocks[-1].engine)
         return True
 
-    def prepare_advance(self, steps: int) -> Block | None:
-        """Second piece: advance the waiting copy ``steps`` steps into the next block."""
+    def prepare_advance(self, steps: int, piece: int | None = None) -> Block | None:
+        """Second piece: advance the waiting copy ``steps`` steps into the next block, all at once
+        or (``piece``) at most ``piece`` steps a call, the block appended with the last of them
+        (its frame the concatenation, the same bits as one advance). ``steps`` is fixed by the
+        first call of a block; a call without ``piece`` finishes it. Returns the appended block,
+        else None (no copy waits, or pieces remain)."""
         if self._copy is None:
             return None
+        if not self._parts:
+            self._target = steps
+        left = self._target - sum(len(frame) for frame in self._parts)
+        if piece is not None and left > piece:
+            self._parts.append(self._copy.advance(piece))
+            return None
         engine, self._copy = self._copy, None
-        return self._append(engine, steps)
+        first = engine.step_index - sum(len(frame) for frame in self._parts)
+        frames, self._parts = self._parts + [engine.advance(left)], []
+        block = Block(first=first, frame=concat_frames(frames), engine=engine, parts=frames)
+        self.blocks.append(block)
+        return block
+
+    def advancing(self) -> bool:
+        """Whether a copy waits to be advanced (or is part-way through its pieces)."""
+        return self._copy is not None
 
     def _append(self, engine: Engine, steps: int) -> Block:
         first = engine.step_index
-        block = Block(first=first, frame=engine.advance(steps), engine=engine)
+        frame = engine.advance(steps)
+        block = Block(first=first, frame=frame, engine=engine, parts=[frame])
         self.blocks.append(block)
         return block
 
@@ -134,7 +157,7 @@ class Lookahead:
         returns the engine (which may be a different object than before: a finished block's copy)."""
         self.finish()
         self.blocks.clear()
-        self._copy = None
+        self._copy, self._parts = None, []
         behind = self.served - self.engine.step_index
         if behind > 0:
             self.engine.advance(behind)  # the same rows as served, by block independence

@@ -66,9 +66,11 @@ def reference_run(config: dict, steps: int, name: str) -> list[dict]:
     return out
 
 
-def lookahead_run(config: dict, steps: int, name: str, block: int, piece_every: int) -> tuple[list[dict], Engine]:
+def lookahead_run(config: dict, steps: int, name: str, block: int, piece_every: int,
+                  piece: int | None = None) -> tuple[list[dict], Engine]:
     """Serve the same run from blocks of ``block`` steps computed ahead, doing a preparation piece
-    every ``piece_every`` served steps, settling before each boundary."""
+    every ``piece_every`` served steps (an advance of at most ``piece`` steps), settling before
+    each boundary."""
     engine = Engine(config)
     ahead, out, k = Lookahead(engine), [], 0
     while k < steps:
@@ -86,19 +88,21 @@ def lookahead_run(config: dict, steps: int, name: str, block: int, piece_every: 
         out.append(rows(b.frame, lo))
         k += 1
         if k % piece_every == 0:
-            ahead.prepare_copy() or ahead.prepare_advance(block)
+            ahead.prepare_copy() or ahead.prepare_advance(block, piece)
         assert ahead.engine.step_index <= ahead.served  # the engine never runs past what was served
     return out, ahead.settle()
 
 
 @pytest.mark.parametrize("name", sorted(CONFIGS))
-@pytest.mark.parametrize("block, piece_every", [(40, 1), (100, 7), (13, 50)])
-def test_rows_served_ahead_are_the_step_by_step_rows(name, block, piece_every):
+@pytest.mark.parametrize("block, piece_every, piece", [(40, 1, None), (100, 7, None), (13, 50, None),
+                                                       (90, 1, 25), (100, 3, 7), (40, 2, 40)])
+def test_rows_served_ahead_are_the_step_by_step_rows(name, block, piece_every, piece):
     """Every served row equals the one-step engine's, through a parameter change, a setpoint and a
-    reset that interrupt blocks, and the settled engine ends in the same state."""
+    reset that interrupt blocks (and blocks advanced a piece at a time, interrupted part-way),
+    and the settled engine ends in the same state."""
     steps = 600
     expected = reference_run(CONFIGS[name], steps, name)
-    served, engine = lookahead_run(CONFIGS[name], steps, name, block, piece_every)
+    served, engine = lookahead_run(CONFIGS[name], steps, name, block, piece_every, piece)
     assert len(served) == steps
     for k, (a, b) in enumerate(zip(served, expected, strict=True)):
         assert_same_row(a, b, f"{name}: step {k}")
@@ -126,6 +130,31 @@ def test_a_finished_block_hands_over_its_engine_and_the_copy_is_independent():
     assert finished is not None and ahead.engine is finished.engine and ahead.engine.step_index == 50
     assert engine.step_index == 0  # the first engine never advanced
     assert ahead.current is not None and ahead.current.first == 50
+
+
+def test_a_block_advanced_in_pieces_is_appended_with_its_last_piece():
+    """``prepare_advance(steps, piece)`` advances the waiting copy ``piece`` steps a call and
+    appends the block with the last call (its frame the pieces' rows, its parts those pieces); a
+    call without ``piece`` finishes it; the served engine never moves."""
+    engine = Engine()
+    ahead = Lookahead(engine)
+    ahead.start(10)
+    assert ahead.prepare_copy()
+    assert ahead.prepare_advance(100, 30) is None and ahead.advancing()
+    assert ahead.prepare_advance(5, 30) is None  # the block's length was fixed by its first call
+    assert ahead.prepare_advance(100, 30) is None
+    assert ahead.ahead_steps() == 10 and engine.step_index == 0
+    block = ahead.prepare_advance(100, 30)
+    assert block is not None and not ahead.advancing()
+    assert [len(part) for part in block.parts] == [30, 30, 30, 10]
+    assert block.first == 10 and len(block.frame) == 100 and block.engine.step_index == 110
+    assert block.frame.steps.tolist() == list(range(11, 111))
+    ahead.serve(10)
+    assert ahead.finish() is not None and ahead.current is block
+    assert ahead.prepare_copy() and ahead.prepare_advance(50, 20) is None
+    finished = ahead.prepare_advance(50)
+    assert [len(part) for part in finished.parts] == [20, 30] and finished.first == 110
+    assert engine.step_index == 0
 
 
 def test_serving_with_nothing_ahead_and_starting_with_blocks_ahead_are_refused():
