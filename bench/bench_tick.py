@@ -60,15 +60,15 @@ def wrap(acc, cnt, cls, name, starts=None) -> None:
 
     def timed(*args, **kwargs):
         start = time.perf_counter()
+        entry = [time.monotonic(), args[0]._next_deadline() if starts is not None else None, None]
         if starts is not None:
-            starts.append([time.monotonic(), args[0]._next_deadline(), None])
+            starts.append(entry)  # this entry, not starts[-1]: the main thread clears the list after the warm-up
         result = None
         try:
             result = function(*args, **kwargs)
             return result
         finally:
-            if starts is not None:
-                starts[-1][2] = time.monotonic()
+            entry[2] = time.monotonic()
             acc[key] += time.perf_counter() - start
             cnt[key] += 1
             if name == "_tick" and result == 0.0:  # no sleep: it ended after the next tick was due
