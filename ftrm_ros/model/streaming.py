@@ -11,9 +11,10 @@ same floating-point operations for a step whatever block it falls in:
   whose blocking, and so rounding, depends on the array sizes);
 - each under-damped mode (ζ < 0.9) then follows its exact first-order recurrence
   z_{k+1} = p z_k + d_k, p = e^{μ dt} (``ModalStepper.run``'s eigenbasis: z = (μ̄η − η̇)/(μ̄ − μ),
-  η = 2 Re z, η̇ = 2 Re(μ z)), run by ``scipy.signal.lfilter`` one sample after the other; the
-  filter's own final state is handed to the next block's call, so a run cut in two is the same
-  computation as the run in one piece (the state is converted from (η, η̇) only at a reset);
+  η = 2 Re z, η̇ = 2 Re(μ z)), run one sample after the other by the compiled loop of
+  ``recurrence.modal_recur`` (``scipy.signal.lfilter``'s operations, to the bit); the filter's
+  final state is handed to the next block's call, so a run cut in two is the same computation as
+  the run in one piece (the state is converted from (η, η̇) only at a reset);
 - over-damped modes (ζ ≥ 0.9, where the eigenvectors merge) follow the real 2×2 map
   x_{k+1} = Φ x_k + f_k with Python floats, one step after the other.
 
@@ -24,17 +25,17 @@ the peak of ``ModalStepper.step`` (which takes a BLAS matrix–vector product pe
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import lfilter
 
+from .recurrence import modal_recur
 from .stepper import ModalStepper, _complex_coordinate
 
 #: Modes at or above this damping ratio take the real 2×2 map (as in ``ModalStepper.run``).
 OVERDAMPED_ZETA = 0.9
-_ONE = np.array([1.0])
-#: Blocks of at most this many steps skip ``lfilter``'s call overhead (~25 µs a mode) and run the
-#: same arithmetic in Python floats (``ModalStream._short_filter``); the property test
-#: ``test_streaming.py`` holds both to the same bits.
-SHORT_BLOCK = 16
+#: Blocks of at most this many steps skip the numpy calls that build a block's inputs and run the
+#: same arithmetic in Python floats (``ModalStream._advance_scalar``); the property test
+#: ``test_streaming.py`` holds both to the same bits. With the compiled recurrence the numpy path
+#: costs about as much from 2–4 steps on (BENCHMARKS.md, "Real-time ticks").
+SHORT_BLOCK = 2
 
 
 class ModalStream:
@@ -59,6 +60,11 @@ class ModalStream:
         self._filters = [np.array([1.0, -p]) for p in np.exp(self._mu * stepper.dt)]
         self._w_real = [np.ascontiguousarray(weights.real[:, q]) for q in range(weights.shape[1])]
         self._w_imag = [np.ascontiguousarray(weights.imag[:, q]) for q in range(weights.shape[1])]
+        # The same numbers as the arrays of ``recurrence.modal_recur``.
+        self._kernel_args = (np.ascontiguousarray(weights.real), np.ascontiguousarray(weights.imag),
+                             np.array([[a[1].real, a[1].imag] for a in self._filters]).reshape(-1, 2),
+                             np.column_stack([self._mu.real, self._mu.imag]).reshape(-1, 2),
+                             np.asarray(self._under, dtype=np.int64))
         gains = stepper._step_matrix[:, 2 * n:].reshape(n, 2, -1)  # G (n, 2, q)
         self._over_gain = gains[self._over]
         self._over_phi = stepper.transition[self._over]
@@ -106,20 +112,10 @@ class ModalStream:
             return eta, eta_dot
         v = self._inputs(first_step, acc)
         if self._under.size:
-            d_real = self._w_real[0][:, None] * v[0]
-            d_imag = self._w_imag[0][:, None] * v[0]
-            for q in range(1, v.shape[0]):
-                d_real = d_real + self._w_real[q][:, None] * v[q]
-                d_imag = d_imag + self._w_imag[q][:, None] * v[q]
-            z = np.empty((self._under.size, count), dtype=complex)
-            drive = np.empty(count, dtype=complex)
-            for row, a in enumerate(self._filters):
-                drive.real, drive.imag = d_real[row], d_imag[row]
-                z[row], zf = lfilter(_ONE, a, drive, zi=np.array([self._zf[row]]))
-                self._zf[row] = complex(zf[0])
-            mu = self._mu
-            eta[:, self._under] = (2.0 * z.real).T
-            eta_dot[:, self._under] = (2.0 * (mu.real[:, None] * z.real - mu.imag[:, None] * z.imag)).T
+            w_real, w_imag, a1, mu, columns = self._kernel_args
+            state = np.array([(z.real, z.imag) for z in self._zf])
+            modal_recur(v, w_real, w_imag, a1, mu, state, columns, eta, eta_dot)
+            self._zf = [complex(r, i) for r, i in state.tolist()]
         for row, i in enumerate(self._over):
             phi, gain = self._over_phi[row], self._over_gain[row]
             f0 = gain[0, 0] * v[0]
@@ -146,8 +142,8 @@ class ModalStream:
         (ar br − ai bi, ar bi + ai br) with its zero terms (checked to the byte, signed zeros and
         subnormals included, for every pole with a non-zero imaginary part, which every
         under-damped pole has: lfilter normalises a by a0 = 1, which can only flip the sign of
-        an imaginary zero). It skips ~25 µs of numpy and
-        ``lfilter`` call overhead a mode; ``test_streaming.py`` holds both paths to the same bits.
+        an imaginary zero), which ``recurrence.modal_recur`` runs compiled. It skips the numpy
+        calls of a block's inputs; ``test_streaming.py`` holds both paths to the same bits.
         """
         freqs, phases, w_real, w_imag, filters, mu_r, mu_i, under, over, over_index = self._scalar
         dt, n, count = self.stepper.dt, self.stepper.num_modes, len(acc)

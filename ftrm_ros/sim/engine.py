@@ -76,13 +76,12 @@ class Engine:
 
     # -- configuration -------------------------------------------------------------------------
     def _build(self, config: dict[str, Any]) -> tuple:
-        """Geometry and planes for ``config`` (no state is touched); refuses a buckled arm. An
-        axially loaded arm's compiled step recurrence is made ready here, in the thread that asks
-        (the node's parameter and reset callbacks check a pending change with this), so that
-        applying it at a step boundary never compiles on the physics thread."""
+        """Geometry and planes for ``config`` (no state is touched); refuses a buckled arm. The
+        compiled step recurrences (``ftrm_ros.model.recurrence``) are made ready here, in the
+        thread that asks (the node's parameter and reset callbacks check a pending change with
+        this), so that applying it at a step boundary never compiles on the physics thread."""
         geo = geometry(config)
-        if geo.axial_loaded:
-            warm_up()
+        warm_up()
         load = self._constant_axial(config, geo)
         built = [build_plane(config, geo, plane, axial_load=load) for plane in geo.planes]
         check_buckling(built, config, geo.static_axial, load)

@@ -1,10 +1,13 @@
 """ftrm_ros.model.recurrence: the compiled step recurrence of the axially loaded arm, against the
 same recurrence in plain Python floats (to the bit: the same sums in the same order) and numpy's
-matrix products (to rounding); cut into blocks it gives the same bits; bad shapes are refused."""
+matrix products (to rounding); the modes' complex recurrence against ``scipy.signal.lfilter`` (to
+the byte, signed zeros included) and the closed form of a geometric sum; cut into blocks both give
+the same bits; bad shapes are refused."""
 import numpy as np
 import pytest
+from scipy.signal import lfilter
 
-from ftrm_ros.model.recurrence import recur
+from ftrm_ros.model.recurrence import modal_recur, recur
 
 
 def case(size=6, inputs=3, steps=40, seed=0):
@@ -91,8 +94,97 @@ def test_compiled_without_a_cache_where_numba_cannot_keep_one(monkeypatch):
             raise RuntimeError("cannot cache function '_loop': no locator available for file 'recurrence.py'")
         return real_njit(**options)
     monkeypatch.setattr(numba, "njit", njit)
-    monkeypatch.setattr(recurrence, "_kernel", None)
+    monkeypatch.setattr(recurrence, "_kernels", {})
     matrix, work, kick = case(seed=9)
     expected = python_floats(matrix, work, kick)
     recur(matrix, work, kick)
     assert asked == [True, False] and work.tobytes() == expected.tobytes()
+
+
+def modal_case(modes=4, inputs=4, steps=300, seed=0):
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=(inputs, steps))
+    v[:, :5] = 0.0  # zero inputs: the signs of zeros must come out as lfilter's
+    v[-1, 7] = -0.0
+    w = rng.normal(size=(modes, inputs)) + 1j * rng.normal(size=(modes, inputs))
+    mu = -rng.uniform(0.0, 0.5, modes) + 1j * rng.uniform(5.0, 200.0, modes)
+    poles = np.exp(mu * 1e-3)
+    state = rng.normal(size=modes) + 1j * rng.normal(size=modes)
+    state[0] = 0.0
+    return v, w, mu, poles, state
+
+
+def run_kernel(v, w, mu, poles, state, columns, width):
+    steps = v.shape[1]
+    eta, eta_dot = np.full((steps, width), np.nan), np.full((steps, width), np.nan)
+    s = np.column_stack([state.real, state.imag])
+    a1 = -poles
+    modal_recur(v, np.ascontiguousarray(w.real), np.ascontiguousarray(w.imag), np.column_stack([a1.real, a1.imag]),
+                np.column_stack([mu.real, mu.imag]), s, columns, eta, eta_dot)
+    return eta, eta_dot, s[:, 0] + 1j * s[:, 1]
+
+
+def test_modal_recurrence_has_the_bytes_of_lfilter():
+    """y_k = d_k + p y_{k−1} by ``lfilter`` (the state handed in and out as its zi/zf), the inputs
+    d = Σ w_q v_q summed as numpy does element-wise; η = 2 Re y, η̇ = 2 Re(μ y) into the columns asked."""
+    v, w, mu, poles, state = modal_case()
+    columns = np.array([4, 0, 2, 5])
+    eta, eta_dot, final = run_kernel(v, w, mu, poles, state, columns, 6)
+    for row, col in enumerate(columns):
+        d_real, d_imag = w[row, 0].real * v[0], w[row, 0].imag * v[0]
+        for q in range(1, v.shape[0]):
+            d_real, d_imag = d_real + w[row, q].real * v[q], d_imag + w[row, q].imag * v[q]
+        y, zf = lfilter(np.array([1.0]), np.array([1.0, -poles[row]]), d_real + 1j * d_imag, zi=np.array([state[row]]))
+        assert (2.0 * y.real).tobytes() == eta[:, col].tobytes()
+        assert (2.0 * (mu[row].real * y.real - mu[row].imag * y.imag)).tobytes() == eta_dot[:, col].tobytes()
+        assert np.array([zf[0]]).tobytes() == np.array([final[row]]).tobytes()
+    assert np.isnan(eta[:, [1, 3]]).all()  # columns not asked for are not written
+
+
+def test_modal_recurrence_follows_the_geometric_sum():
+    """A constant input d from z = 0: y_k = d (1 − p^{k+1}) / (1 − p), a closed form."""
+    v, w, mu, poles, _ = modal_case(modes=2, inputs=1, steps=2000, seed=4)
+    v[:] = 1.0
+    eta, _, _ = run_kernel(v, w, mu, poles, np.zeros(2, complex), np.array([0, 1]), 2)
+    k = np.arange(2000)
+    for row in range(2):
+        d = w[row, 0]
+        exact = 2.0 * (d * (1.0 - poles[row] ** (k + 1)) / (1.0 - poles[row])).real
+        assert np.abs(eta[:, row] - exact).max() <= 1e-12 * np.abs(exact).max()
+
+
+def test_modal_recurrence_cut_into_blocks_gives_the_bits_of_one_run():
+    v, w, mu, poles, state = modal_case(steps=257, seed=2)
+    columns = np.arange(4)
+    whole = run_kernel(v, w, mu, poles, state, columns, 4)
+    parts, k, s = [], 0, state
+    for n in (1, 100, 3, 153):
+        eta, eta_dot, s = run_kernel(np.ascontiguousarray(v[:, k:k + n]), w, mu, poles, s, columns, 4)
+        parts.append((eta, eta_dot))
+        k += n
+    assert np.vstack([p[0] for p in parts]).tobytes() == whole[0].tobytes()
+    assert np.vstack([p[1] for p in parts]).tobytes() == whole[1].tobytes()
+    assert s.tobytes() == whole[2].tobytes()
+
+
+@pytest.mark.parametrize("change", ["inputs", "weights", "state", "column", "eta rows", "eta float32"])
+def test_modal_recurrence_refuses_what_does_not_fit(change):
+    v, w, mu, poles, state = modal_case(modes=2, inputs=3, steps=10)
+    args = dict(v=v, w_real=np.ascontiguousarray(w.real), w_imag=np.ascontiguousarray(w.imag),
+                a1=np.column_stack([-poles.real, -poles.imag]), mu=np.column_stack([mu.real, mu.imag]),
+                state=np.column_stack([state.real, state.imag]), columns=np.array([0, 1]),
+                eta=np.zeros((10, 2)), eta_dot=np.zeros((10, 2)))
+    if change == "inputs":
+        args["v"] = v[:2]
+    elif change == "weights":
+        args["w_imag"] = args["w_imag"][:, :2]
+    elif change == "state":
+        args["state"] = args["state"][:1]
+    elif change == "column":
+        args["columns"] = np.array([0, 2])
+    elif change == "eta rows":
+        args["eta"] = np.zeros((9, 2))
+    else:
+        args["eta"] = np.zeros((10, 2), dtype=np.float32)
+    with pytest.raises(ValueError, match="modal_recur"):
+        modal_recur(**args)
