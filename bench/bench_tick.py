@@ -1,10 +1,13 @@
 """Where a real-time tick of the `sim` node goes: the node in this process, its methods wrapped with
 ``time.perf_counter`` accumulators, and (``--sleep-loop``) what a bare 1 kHz sleep loop costs and
-how late it wakes on this machine, with and without the timer slack the physics thread sets.
+how late it wakes on this machine, with and without the timer slack the physics thread sets, and
+(``--advance``) what one ``Engine.advance`` of N steps and one engine copy cost (the pieces of a
+real-time block computed ahead), medians of 50 after a warm-up.
 
     AMENT_PREFIX_PATH=.venv .venv/bin/python bench/bench_tick.py [--seconds 8] [-p name:=value ...]
         [--params-file config/gantry.yaml]
     .venv/bin/python bench/bench_tick.py --sleep-loop
+    .venv/bin/python bench/bench_tick.py --advance [--params-file config/gantry.yaml]
 
 The wrappers add ~1 µs a call, so the per-call figures are upper bounds; the table is sorted by
 share of wall time. A tick that returns no sleep ended after the next tick was due: their count is
@@ -101,6 +104,47 @@ def start_lateness(starts: list) -> str:
             f"{after_short / count * 100:.2f} % after one that did not")
 
 
+def advance_costs(params: list[str], params_files: list[str]) -> None:
+    """Median wall time of ``Engine.advance(N)`` for a few N and of ``copy_engine``, on the
+    configuration the node would take from ``params_files`` and ``-p`` (no ROS)."""
+    import yaml
+
+    from ftrm_ros.sim.engine import Engine
+    from ftrm_ros.sim.lookahead import copy_engine
+    config = {}
+    for path in params_files:
+        with open(path) as f:
+            for section in yaml.safe_load(f).values():
+                config.update(flat(section.get("ros__parameters", {})))
+    for item in params:
+        name, _, value = item.partition(":=")
+        config[name] = yaml.safe_load(value)
+    engine = Engine(config)
+
+    def median_us(call, repeats=50) -> float:
+        call()
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            call()
+            times.append(time.perf_counter() - start)
+        return sorted(times)[repeats // 2] * 1e6
+    for steps in (1, 2, 10, 100, 250, 1000):
+        print(f"Engine.advance({steps:4d}) {median_us(lambda: engine.advance(steps)):8.0f} us")
+    print(f"copy_engine        {median_us(lambda: copy_engine(engine)):8.0f} us")
+
+
+def flat(section: dict, prefix: str = "") -> dict:
+    """A ROS parameters file's nested names as dotted ones."""
+    out = {}
+    for key, value in section.items():
+        if isinstance(value, dict):
+            out.update(flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
 def node_ticks(seconds: float, params: list[str], params_files: list[str] = ()) -> None:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -165,10 +209,14 @@ def main(argv=None) -> int:
     parser.add_argument("-p", dest="params", action="append", default=[], help="name:=value for the node")
     parser.add_argument("--params-file", action="append", default=[], help="a ROS parameters file for the node")
     parser.add_argument("--sleep-loop", action="store_true", help="measure a bare 1 kHz sleep loop instead")
+    parser.add_argument("--advance", action="store_true", help="time Engine.advance(N) and the engine copy instead")
     args = parser.parse_args(argv)
     if args.sleep_loop:
         for slack in (None, 1, None, 1):
             print(sleep_loop(min(args.seconds, 5.0), slack))
+        return 0
+    if args.advance:
+        advance_costs(args.params, args.params_file)
         return 0
     node_ticks(args.seconds, args.params, args.params_file)
     return 0

@@ -19,7 +19,10 @@ Each under-damped mode of ``ModalStream`` follows z_{k+1} = p z_k + d_k, d_k = �
 µs of call overhead each, most of a short block's cost. ``modal_recur`` runs the same operations as
 ``lfilter``'s transposed direct form II for [1] / [1, −p] (y = x + s, then s = 0·x − a1·y, the
 complex products written out with their zero terms, as ``ModalStream._advance_scalar`` documents),
-so its bits are ``lfilter``'s (``test_recurrence.py`` holds them to the byte).
+so its bits are ``lfilter``'s for every input that is not a NaN (signed zeros, subnormals and
+infinities included; ``test_recurrence.py`` holds them to the byte). Where two NaNs meet, the sign
+and payload of the result may differ (x86 keeps one operand's, and the compiler may commute an
+addition): a run has diverged by then.
 """
 from __future__ import annotations
 

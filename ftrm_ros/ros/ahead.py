@@ -63,21 +63,25 @@ class AheadSinks:
         at their turn: they report the loop's state). True once the payload is built. Which stream
         sends at a row is looked up when it is served (no per-row lists: they cost more than the
         encoders for a block of 1000 rows)."""
-        encoded = block.encoded
-        if len(encoded) < len(block.parts):
-            part, offset = block.parts[len(encoded)], sum(len(p) for p in block.parts[:len(encoded)])
+        encoded, parts = block.encoded, block.parts or [block.frame]
+        if len(encoded) < len(parts):
+            part, offset = parts[len(encoded)], sum(len(p) for p in parts[:len(encoded)])
             now = self._time_offset_ns + part.steps * self._dt_ns
             encoded.append([(pub, topic, idx + offset, data) for pub, topic, idx, data in self._stream_rows(part, now, every)])
-            if len(encoded) < len(block.parts):
+            if len(encoded) < len(parts):
                 return False
-        topics = {}  # topic -> (publisher, row indices, CDR rows), in the order the parts list them
+        topics = {}  # topic -> (publisher, row indices, CDR rows)
         for streams in encoded:
             for pub, topic, idx, data in streams:
                 topics.setdefault(topic, (pub, [], []))
                 topics[topic][1].append(idx)
                 topics[topic][2].append(data)
+        # In ``_stream_rows``' order (the streams in table order, then /clock), whichever part a
+        # topic first had rows in: at a step the sends go out in ``_emit``'s order.
+        rank = {topic: i for i, topic in enumerate((self.topic_deflection, self.topic_position, self.topic_joints,
+                                                     self.topic_modes, self.topics["clock"]))}
         streams = []
-        for topic, (pub, idx, data) in topics.items():
+        for topic, (pub, idx, data) in sorted(topics.items(), key=lambda item: rank.get(item[0], len(rank))):
             idx = idx[0] if len(idx) == 1 else np.concatenate(idx)
             streams.append((pub, topic, idx.tolist(), idx, data[0] if len(data) == 1 else np.concatenate(data)))
         now = self._time_offset_ns + block.frame.steps * self._dt_ns
@@ -86,7 +90,7 @@ class AheadSinks:
         for j, kind in due:
             rare.setdefault(j, []).append([kind, None])
         block.payload = (now, streams, rare, due)  # due: rows still to prepare (``_block_rare``)
-        block.encoded = []
+        block.encoded, block.parts = [], []  # the parts' frames are no longer needed (``block.frame`` holds their rows)
         return True
 
     def _block_rare(self, block: Block) -> bool:

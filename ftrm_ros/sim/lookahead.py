@@ -10,7 +10,7 @@ advances the node's own engine to exactly the served step and drops what was com
 ``Engine.advance`` does not depend on how a run is cut into blocks (to the bit), so the rows
 served from a block are the rows the settled engine would have produced, and re-simulation stays
 bit-exact. A fully served block's copy *becomes* the engine (it holds exactly the state after the
-block), so a block costs one copy and one batch advance.
+block), so a block costs one copy and one batch advance (or a few, ``prepare_advance``'s pieces).
 
 The work of preparing the next block is split into pieces (copy, then the advance, itself cut into
 sub-blocks of ``piece`` steps when asked; the node adds its own, building the messages) so that the
@@ -41,6 +41,7 @@ class Block:
     recorded: int = 0    # rows the consumer has recorded (the node records a block once served)
     deferred: list = field(default_factory=list)  # the consumer's records held until then
     parts: list = field(default_factory=list)     # the frames of the pieces it was advanced in, in order
+    #                                               (the consumer may drop them once used; empty: ``frame`` alone)
     encoded: list = field(default_factory=list)   # the consumer's work on its parts so far
 
     @property
@@ -108,6 +109,8 @@ class Lookahead:
         else None (no copy waits, or pieces remain)."""
         if self._copy is None:
             return None
+        if piece is not None and piece < 1:
+            raise ValueError(f"piece must be at least 1 step, got {piece}")
         if not self._parts:
             self._target = steps
         left = self._target - sum(len(frame) for frame in self._parts)

@@ -7,11 +7,13 @@ grid without a gap, through a parameter change, a pause and a reset that interru
 times never go back; and the node's own counters say the rows came from blocks computed ahead.
 """
 import numpy as np
+import pytest
 from conftest import call_service as call
 from rclpy.parameter import Parameter
 
 from ftrm_ros import testing
 from ftrm_ros.ros.ahead import AheadSinks
+from ftrm_ros.ros.emit import FrameSinks
 from ftrm_ros.tools.resim import read_run, resimulate
 
 TIMEOUT = 30
@@ -125,3 +127,62 @@ def check_served_markers_and_margins(path):
     assert all(values == after for log_time, values in margins if log_time > change_ns)
     assert all(values in (before, after) for log_time, values in margins if log_time == change_ns)
     assert any(t < change_ns for t, _ in margins) and any(t > change_ns for t, _ in margins)
+
+
+class _Publisher:
+    def __init__(self, topic):
+        self.topic_name = topic
+
+    def get_subscription_count(self):
+        return 1
+
+
+class _Sinks(AheadSinks, FrameSinks):
+    """The node's two sink mixins on an engine, without ROS: what they send, in order."""
+
+    def __init__(self, engine):
+        self.engine, self._dt_ns, self._time_offset_ns = engine, int(round(engine.dt * 1e9)), 0
+        self.recorder = self.viz = self._deferred = None
+        self._realtime = True
+        names = ["/tip/deflection", "/tip/position", "/joint_states", "/modes", "/clock"]
+        self.pub_deflection, self.pub_position, self.pub_joints, self.pub_modes, self.pub_clock = map(_Publisher, names)
+        self.topic_deflection, self.topic_position, self.topic_joints, self.topic_modes = names[:4]
+        self.topics = {"clock": "/clock"}
+        self.sent = []
+
+    def _send(self, pub, data):
+        self.sent.append((pub.topic_name, bytes(data)))
+
+    def _rare_steps(self, now):
+        return []  # markers, margins and diagnostics: check_served_markers_and_margins
+
+
+@pytest.mark.parametrize("every", [1, 7, 300, 1000])
+def test_a_block_built_in_parts_sends_what_emit_sends_in_its_order(every):
+    """A 1000-step block advanced and encoded 250 steps a part, then served, sends the messages of
+    one ``_emit`` of the same steps, byte for byte and in the same order: at each step the streams
+    in table order, then /clock (at publish periods past a part's length a part has /clock rows
+    but no stream row)."""
+    from ftrm_ros.sim.engine import Engine
+    from ftrm_ros.sim.lookahead import Lookahead
+    config = {"sim.publish_clock": True, "sim.clock_rate": 100.0}
+    first = 251  # a block starts where the block before it ended: here after one step served from it
+    reference = Engine(config)
+    reference.advance(first)
+    oracle = _Sinks(reference)
+    oracle._emit(reference.advance(1000), every)
+    engine = Engine(config)
+    engine.advance(first - 1)
+    sinks, ahead = _Sinks(engine), Lookahead(engine)
+    ahead.start(1)
+    ahead.serve(1)
+    assert ahead.prepare_copy()
+    while (block := ahead.prepare_advance(1000, 250)) is None:
+        pass
+    assert [len(part) for part in block.parts] == [250, 250, 250, 250] and block.first == first
+    while not sinks._payload_piece(block, every):
+        pass
+    sinks._serve_rows(block, 0, 600)
+    sinks._serve_rows(block, 600, 1000)
+    assert {topic for topic, _ in oracle.sent} == {"/tip/deflection", "/tip/position", "/joint_states", "/modes", "/clock"}
+    assert sinks.sent == oracle.sent

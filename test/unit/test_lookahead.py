@@ -35,14 +35,15 @@ def rows(frame, j: int) -> dict:
 
 
 def assert_same_row(a: dict, b: dict, where: str) -> None:
+    """Equal to the byte (the signs of zeros too: they reach the recorded CDR bytes)."""
     assert a.keys() == b.keys()
     for name in a:
         if a[name] is None or b[name] is None:
             assert a[name] is None and b[name] is None, (where, name)
         elif isinstance(a[name], tuple):
-            assert all(np.array_equal(x, y) for x, y in zip(a[name], b[name], strict=True)), (where, name)
+            assert all(x.tobytes() == y.tobytes() for x, y in zip(a[name], b[name], strict=True)), (where, name)
         else:
-            assert np.array_equal(a[name], b[name]), (where, name)
+            assert a[name].dtype == b[name].dtype and a[name].tobytes() == b[name].tobytes(), (where, name)
 
 
 def boundary(engine: Engine, step: int, name: str) -> None:
@@ -95,7 +96,7 @@ def lookahead_run(config: dict, steps: int, name: str, block: int, piece_every: 
 
 @pytest.mark.parametrize("name", sorted(CONFIGS))
 @pytest.mark.parametrize("block, piece_every, piece", [(40, 1, None), (100, 7, None), (13, 50, None),
-                                                       (90, 1, 25), (100, 3, 7), (40, 2, 40)])
+                                                       (90, 1, 25), (100, 3, 7), (60, 2, 25)])
 def test_rows_served_ahead_are_the_step_by_step_rows(name, block, piece_every, piece):
     """Every served row equals the one-step engine's, through a parameter change, a setpoint and a
     reset that interrupt blocks (and blocks advanced a piece at a time, interrupted part-way),

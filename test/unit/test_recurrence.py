@@ -124,12 +124,27 @@ def run_kernel(v, w, mu, poles, state, columns, width):
     return eta, eta_dot, s[:, 0] + 1j * s[:, 1]
 
 
-def test_modal_recurrence_has_the_bytes_of_lfilter():
+@pytest.mark.parametrize("values", ["normal", "subnormal and overflowing"])
+def test_modal_recurrence_has_the_bytes_of_lfilter(values):
     """y_k = d_k + p y_{k−1} by ``lfilter`` (the state handed in and out as its zi/zf), the inputs
-    d = Σ w_q v_q summed as numpy does element-wise; η = 2 Re y, η̇ = 2 Re(μ y) into the columns asked."""
+    d = Σ w_q v_q summed as numpy does element-wise; η = 2 Re y, η̇ = 2 Re(μ y) into the columns
+    asked. Also with subnormal inputs and inputs that overflow to infinities (and the NaNs that
+    arithmetic makes of them)."""
     v, w, mu, poles, state = modal_case()
+    if values != "normal":
+        v[0, 20:40] = 5e-324 * np.arange(20)
+        v[2, 60] = 1e308
+        v[3, 61] = -1e308
     columns = np.array([4, 0, 2, 5])
     eta, eta_dot, final = run_kernel(v, w, mu, poles, state, columns, 6)
+    with np.errstate(over="ignore", invalid="ignore"):  # the overflows asked for
+        check_against_lfilter(v, w, mu, poles, state, columns, eta, eta_dot, final)
+    assert np.isnan(eta[:, [1, 3]]).all()  # columns not asked for are not written
+    if values != "normal":
+        assert np.isinf(eta).any() and (eta[:, [0, 2, 4, 5]] != 0).all(axis=1).any()
+
+
+def check_against_lfilter(v, w, mu, poles, state, columns, eta, eta_dot, final):
     for row, col in enumerate(columns):
         d_real, d_imag = w[row, 0].real * v[0], w[row, 0].imag * v[0]
         for q in range(1, v.shape[0]):
@@ -138,7 +153,6 @@ def test_modal_recurrence_has_the_bytes_of_lfilter():
         assert (2.0 * y.real).tobytes() == eta[:, col].tobytes()
         assert (2.0 * (mu[row].real * y.real - mu[row].imag * y.imag)).tobytes() == eta_dot[:, col].tobytes()
         assert np.array([zf[0]]).tobytes() == np.array([final[row]]).tobytes()
-    assert np.isnan(eta[:, [1, 3]]).all()  # columns not asked for are not written
 
 
 def test_modal_recurrence_follows_the_geometric_sum():
