@@ -5,18 +5,19 @@ In real time a block is one publish period, and one step of ``Engine.advance`` p
 encoders cost ~0.5 ms of Python a millisecond on this project's machine, most of it overhead. While
 no input publisher is matched, the loop serves the rows of a block of ``AHEAD_S`` computed ahead on
 a copy of the engine (its messages built once, by the same numpy encoders as a fast-mode block),
-prepares the next block a piece a tick after its sends (copy; advance and encode, ``AHEAD_PIECE_STEPS``
-a piece; the markers and margins), records the served
-rows every ``RECORD_AHEAD_S`` as one batch, and settles the engine at exactly the served step before
-anything queued applies (``SimNode._apply_boundary``). Steps, inputs and bits are the same as one
+prepares the next block a piece a tick after its sends (copy; advance and encode,
+``AHEAD_PIECE_STEPS`` a piece; the markers and margins), records the served rows every
+``RECORD_AHEAD_S`` as one batch, and settles the engine at exactly the served step before anything
+queued applies (``SimNode._apply_boundary``). Steps, inputs and bits are the same as one
 ``Engine.advance`` a period (``test/unit/test_lookahead.py``); BENCHMARKS.md has the A/B.
 
 What it changes, measured or by construction: a boundary that applied something starts the next
 block inside the tick that follows it (one copy and one advance of a short first block,
-``AHEAD_PIECE_STEPS``, ~1 ms here), so that tick's sends are late; recorded ``publish_time`` is the time a 20 ms batch was handed over (up to 20 ms
-after the send), and ``recorded_messages`` in ``/diagnostics`` lags by that batch; if the physics
-thread does not stop within ``close()``'s 5 s join (a publish stuck in the middleware), the up to
-20 ms of rows sent but not yet handed to the recorder are not recorded.
+``AHEAD_PIECE_STEPS``, ~1 ms here), so that tick's sends are late; recorded ``publish_time`` is
+the time a 20 ms batch was handed over (up to 20 ms after the send), and ``recorded_messages`` in
+``/diagnostics`` lags by that batch; if the physics thread does not stop within ``close()``'s 5 s
+join (a publish stuck in the middleware), the up to 20 ms of rows sent but not yet handed to the
+recorder are not recorded.
 
 A mixin of :class:`ftrm_ros.ros.node.SimNode` (it uses the node's engine, queues, publishers and
 recorder, and ``FrameSinks``' encoders and rare messages), in its own file as ``emit.py`` is.
