@@ -58,9 +58,7 @@ class ModalStream:
         self._over = np.flatnonzero(stepper.zeta >= OVERDAMPED_ZETA)
         self._mu, weights = stepper._eigenbasis(self._under)
         self._filters = [np.array([1.0, -p]) for p in np.exp(self._mu * stepper.dt)]
-        self._w_real = [np.ascontiguousarray(weights.real[:, q]) for q in range(weights.shape[1])]
-        self._w_imag = [np.ascontiguousarray(weights.imag[:, q]) for q in range(weights.shape[1])]
-        # The same numbers as the arrays of ``recurrence.modal_recur``.
+        # The input weights w (modes, q) and the poles as the arrays of ``recurrence.modal_recur``.
         self._kernel_args = (np.ascontiguousarray(weights.real), np.ascontiguousarray(weights.imag),
                              np.array([[a[1].real, a[1].imag] for a in self._filters]).reshape(-1, 2),
                              np.column_stack([self._mu.real, self._mu.imag]).reshape(-1, 2),
@@ -71,8 +69,8 @@ class ModalStream:
         self._frequencies = stepper._frequencies
         self._phases = stepper._phases
         # The same numbers as Python floats, for ``_advance_scalar``.
-        self._scalar = (self._frequencies.tolist(), self._phases.tolist(), np.array(self._w_real).T.tolist(),
-                        np.array(self._w_imag).T.tolist(), [(float(a[1].real), float(a[1].imag)) for a in self._filters],
+        self._scalar = (self._frequencies.tolist(), self._phases.tolist(), weights.real.tolist(), weights.imag.tolist(),
+                        [(float(a[1].real), float(a[1].imag)) for a in self._filters],
                         self._mu.real.tolist(), self._mu.imag.tolist(), self._under.tolist(),
                         [(phi.ravel().tolist(), gain.tolist()) for phi, gain in zip(self._over_phi, self._over_gain)],
                         self._over.tolist())
